@@ -1,0 +1,1 @@
+"""Input/output: USD point-instancer caches of particle simulations (writer and checks)."""
