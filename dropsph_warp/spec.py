@@ -1,0 +1,157 @@
+"""Scene specification: frozen, validated dataclasses with SI units and no Warp dependency.
+
+A scene is read from TOML by :func:`dropsph_warp.scene_parser.parse_scene` (validation lives there)
+and turned into device data by :func:`dropsph_warp.model.build_model`.  Vectors always have three
+components here; 2D scenes give two in the file and get ``z = 0``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class DomainSpec:
+    """Axis-aligned simulation box [m]. Fluid particles that leave it are removed and counted."""
+
+    lower: Vec3
+    upper: Vec3
+
+
+@dataclass(frozen=True)
+class FluidBodySpec:
+    """One body of liquid, sampled on a regular lattice of the scene's particle spacing.
+
+    shape: ``"sphere"`` (a circle in 2D: ``center``, ``radius``) or ``"box"`` (``lower``, ``upper``).
+    velocity: initial velocity [m/s].
+    """
+
+    shape: str
+    center: Vec3 = (0.0, 0.0, 0.0)
+    radius: float = 0.0
+    lower: Vec3 = (0.0, 0.0, 0.0)
+    upper: Vec3 = (0.0, 0.0, 0.0)
+    velocity: Vec3 = (0.0, 0.0, 0.0)
+    name: str = ""
+
+
+@dataclass(frozen=True)
+class SolidSpec:
+    """A static no-slip solid, represented by layers of boundary particles.
+
+    shape: ``"plane"`` (``point`` on the surface and outward ``normal``; the solid fills the half-space
+    behind it, clipped to the domain) or ``"box"`` (``lower``, ``upper``).
+    contact_angle: equilibrium contact angle theta_eq [deg] of the liquid on this solid (used by wetting).
+    adhesion: Akinci 2013 adhesion coefficient beta [-]; 0 disables adhesion to this solid.
+    """
+
+    shape: str
+    name: str = ""
+    point: Vec3 = (0.0, 0.0, 0.0)
+    normal: Vec3 = (0.0, 1.0, 0.0)
+    lower: Vec3 = (0.0, 0.0, 0.0)
+    upper: Vec3 = (0.0, 0.0, 0.0)
+    contact_angle: float = 90.0
+    adhesion: float = 0.0
+
+
+@dataclass(frozen=True)
+class PhysicsSpec:
+    """Physical constants.
+
+    density: rest density rho0 [kg/m^3]; viscosity: dynamic viscosity mu [Pa s]; gravity [m/s^2];
+    surface_tension: sigma [N/m] (0 switches surface tension off); wetting: ``"none"`` or
+    ``"contact_force"`` (Breinlinger 2013 triple-line force using each solid's contact_angle).
+    """
+
+    density: float = 1000.0
+    viscosity: float = 1.0e-3
+    gravity: Vec3 = (0.0, -9.81, 0.0)
+    surface_tension: float = 0.0
+    wetting: str = "none"
+
+
+@dataclass(frozen=True)
+class NumericsSpec:
+    """Discretisation and solver settings.
+
+    particle_spacing: lattice spacing dx [m]; support_ratio: kernel support radius h / dx [-].
+    pressure_solver: ``"cg"`` or ``"jacobi"``; pressure_tolerance: relative residual [-];
+    pressure_max_iterations: iteration cap per step; jacobi_relaxation: omega in (0, 1].
+    cfl, viscous_number, force_number, capillary_number: the coefficients of the adaptive time step
+    (see :mod:`dropsph_warp.timestep`); dt_max, dt_min [s]. density_relaxation: weight of the
+    density-invariance source blended into the velocity-divergence PPE source [-].
+    shifting: particle-shifting coefficient A of Lind et al. 2012 [-] (0 disables shifting).
+    free_surface_threshold: position divergence below which a particle is free surface, as a
+    fraction of the dimension [-]; None picks 0.8 in 2D and 0.87 in 3D (wall particles count as
+    neighbours, so a liquid corner against a wall has div r ~ 0.75 d and must still be flagged).
+    """
+
+    particle_spacing: float
+    support_ratio: float = 3.0
+    pressure_solver: str = "cg"
+    pressure_tolerance: float = 1.0e-4
+    pressure_max_iterations: int = 2000
+    jacobi_relaxation: float = 0.8
+    cfl: float = 0.25
+    viscous_number: float = 0.125
+    force_number: float = 0.25
+    capillary_number: float = 0.5
+    dt_max: float = 1.0e-3
+    dt_min: float = 1.0e-8
+    density_relaxation: float = 0.05
+    shifting: float = 2.0
+    free_surface_threshold: float | None = None
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    """Output settings: frames per second [1/s], frame count (or end_time [s]), and the USD path."""
+
+    fps: float = 60.0
+    frames: int = 60
+    path: str = "out/simulation.usdc"
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """A whole scene. ``source`` is the file it came from (for error messages), or ``None``."""
+
+    name: str
+    dimension: int
+    domain: DomainSpec
+    physics: PhysicsSpec
+    numerics: NumericsSpec
+    output: OutputSpec
+    fluids: tuple[FluidBodySpec, ...]
+    solids: tuple[SolidSpec, ...] = ()
+    description: str = ""
+    source: Path | None = field(default=None, compare=False)
+
+    @classmethod
+    def from_toml(cls, path: str | Path, overrides: dict[str, str] | list[str] | None = None) -> SceneSpec:
+        """Read and validate a scene file; ``overrides`` are ``"section.key=value"`` strings (or a dict)."""
+        from .scene_parser import parse_scene
+
+        return parse_scene(path, overrides)
+
+    @property
+    def particle_radius(self) -> float:
+        """Radius of the sphere a particle represents [m] (half the spacing)."""
+        return 0.5 * self.numerics.particle_spacing
+
+    @property
+    def free_surface_divergence(self) -> float:
+        """Position-divergence value below which a particle is on the free surface [-]."""
+        frac = self.numerics.free_surface_threshold
+        if frac is None:
+            frac = 0.8 if self.dimension == 2 else 0.87
+        return frac * self.dimension
+
+    @property
+    def support_radius(self) -> float:
+        """Kernel support radius h [m]."""
+        return self.numerics.support_ratio * self.numerics.particle_spacing

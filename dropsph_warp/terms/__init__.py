@@ -1,0 +1,14 @@
+"""Non-pressure force terms. Each is built only when the scene needs it (see :func:`active_terms`)."""
+
+from .base import StepContext, Term
+from .viscosity import ViscosityMorris1997
+
+TERM_TYPES: tuple[type[Term], ...] = (ViscosityMorris1997,)
+
+
+def active_terms(spec) -> list[type[Term]]:
+    """The term classes a scene switches on, in the order they are applied."""
+    return [t for t in TERM_TYPES if t.enabled(spec)]
+
+
+__all__ = ["StepContext", "Term", "TERM_TYPES", "active_terms", "ViscosityMorris1997"]

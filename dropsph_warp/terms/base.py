@@ -1,0 +1,45 @@
+"""What a force term is: a scene switch, the kernels it launches, and apply() adding to a_i."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import warp as wp
+
+
+@dataclass
+class StepContext:
+    """What a term may read during one step (device arrays of the current state)."""
+
+    model: Any
+    state: Any
+    neighbors: Any
+    particle_acc: wp.array  # accumulated non-pressure acceleration [m/s^2], shape [fluid_count]
+    launch: Any  # callable(kernel, dim, inputs, outputs): records the launch for the step plan
+    buffers: dict
+
+
+class Term:
+    """A non-pressure force. Subclasses name themselves after the method and paper."""
+
+    name: ClassVar[str] = ""
+    citation: ClassVar[str] = ""
+    kernel_names: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(self, model):
+        self.model = model
+
+    @classmethod
+    def enabled(cls, spec) -> bool:
+        raise NotImplementedError
+
+    def prepare(self, ctx: StepContext) -> None:
+        """Passes that must run before any term applies (e.g. surface normals)."""
+
+    def apply(self, ctx: StepContext) -> None:
+        raise NotImplementedError
+
+    def dt_limit(self) -> float:
+        """Largest stable time step this term allows [s] (inf if none)."""
+        return float("inf")

@@ -1,0 +1,20 @@
+"""Constants every pass reads, packed in one ``@wp.struct`` so kernels take a single argument."""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.struct
+class SphParams:
+    fluid_count: int  # particles [0, fluid_count) are fluid, the rest are solid boundary particles
+    dimension: int  # 2 or 3 (2D runs in the z = 0 plane)
+    spacing: float  # lattice spacing dx [m]
+    support: float  # kernel support radius h [m]
+    kernel_norm: float  # cubic spline normalisation for h and the dimension
+    volume: float  # particle volume V [m^d]: 1 / (lattice kernel sum), so sum_j V W_ij = 1 on the lattice
+    mass: float  # particle mass m = rho0 V [kg]
+    rest_density: float  # rho0 [kg/m^3]
+    viscosity: float  # dynamic viscosity mu [Pa s]
+    eta2: float  # (0.01 h)^2 [m^2], regularises 1/r^2 in Laplacian-type sums
+    gravity: wp.vec3  # [m/s^2]

@@ -1,0 +1,264 @@
+"""Pressure Poisson equation (PPE) of the projection step, assembly-free.
+
+For every fluid particle i that is not on the free surface (Cummins & Rudman 1999 Laplacian):
+
+    sum_j a_ij (p_i - p_j) = b_i,      a_ij = -2 V F_ij >= 0,   F_ij = r_ij.grad W_ij / (r^2 + eta^2)
+
+    b_i = -rho0 (div u*)_i / dt  +  alpha rho0 max(rho_i / rho0 - 1, 0) / dt^2  +  sum_w a_iw D_iw
+
+with the velocity divergence (div u*)_i = sum_j V (u*_j - u*_i).grad W_ij over fluid neighbours and a
+density-invariance share alpha that stops volume drift.  Free-surface particles are Dirichlet rows
+p = 0 (identity rows, and left out of their neighbours' rows so the matrix stays symmetric).
+
+Walls are a Neumann condition through mirrored ghost pressures: a wall neighbour w of i carries
+p_w = p_i + D_iw with D_iw = (rho0 / dt) (u*_i . n_w) (n_w . (x_w - x_i)) + G_t . (x_w - x_i): along
+the normal the pressure gradient that cancels the normal velocity at the wall (hydrostatic:
+rho0 |g| depth), along the wall the previous step's tangential gradient G_t = (I - n n) grad p^{n-1}
+(so a side wall continues the hydrostatic profile instead of flattening it).  The p_i part cancels
+in (p_i - p_w), so walls only enter b, and the same D is used by the gradient correction.  Bulk
+particles get the two-sided condition u.n = 0; free-surface particles (the contact line, a drop about
+to touch) only the one-sided one (min(u*.n, 0)), so liquid can leave a wall where its surface meets it.
+
+Near the free surface the support is truncated and the Laplacian is no longer exact for a linear
+field: sum_j a_ij (p_i - p_j) = -m_i . grad p with the first moment m_i = sum_j a_ij (x_j - x_i).
+The lagged correction  b_i -= m_i . (grad p)_i^{n-1}  restores it (m_i = 0 for a full support, walls
+counted as present because their ghosts continue the field linearly).
+"""
+
+import warp as wp
+
+from .params import SphParams
+from .sph_kernels import cubic_grad, laplacian_factor
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.func
+def wall_ghost_offset(
+    xi: wp.vec3,
+    ui: wp.vec3,
+    grad_prev: wp.vec3,
+    xw: wp.vec3,
+    nw: wp.vec3,
+    rest_density: float,
+    dt: float,
+    two_sided: bool,
+):
+    """p_w - p_i: Neumann part along the wall normal, lagged tangential gradient along the wall."""
+    normal_speed = wp.dot(ui, nw)
+    if not two_sided:
+        normal_speed = wp.min(normal_speed, 0.0)
+    d = xw - xi
+    tangential = grad_prev - wp.dot(grad_prev, nw) * nw
+    return rest_density / dt * normal_speed * wp.dot(nw, d) + wp.dot(tangential, d)
+
+
+@wp.kernel
+def compute_ppe_system(
+    particle_x: wp.array(dtype=wp.vec3),
+    particle_v_star: wp.array(dtype=wp.vec3),
+    particle_density: wp.array(dtype=float),
+    particle_free_surface: wp.array(dtype=wp.int32),
+    particle_pressure_grad_prev: wp.array(dtype=wp.vec3),
+    wall_normal: wp.array(dtype=wp.vec3),
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    params: SphParams,
+    dt: float,
+    density_relaxation: float,
+    # outputs
+    ppe_rhs: wp.array(dtype=float),
+    ppe_diag: wp.array(dtype=float),
+):
+    i = wp.tid()
+    if particle_free_surface[i] != 0:
+        ppe_rhs[i] = 0.0
+        ppe_diag[i] = 1.0
+        return
+    xi = particle_x[i]
+    ui = particle_v_star[i]
+    grad_prev = particle_pressure_grad_prev[i]
+    h = params.support
+    norm = params.kernel_norm
+    vol = params.volume
+    rho0 = params.rest_density
+    div = float(0.0)
+    diag = float(0.0)
+    wall = float(0.0)
+    moment = wp.vec3(0.0)
+    start = neighbor_start[i]
+    for k in range(start, start + neighbor_count[i]):
+        j = neighbor_index[k]
+        xj = particle_x[j]
+        rij = xi - xj
+        r = wp.length(rij)
+        a = -2.0 * vol * laplacian_factor(rij, r, h, norm, params.eta2)
+        moment -= a * rij
+        if j < params.fluid_count:
+            div += vol * wp.dot(particle_v_star[j] - ui, cubic_grad(rij, r, h, norm))
+            diag += a
+        else:
+            wall += a * wall_ghost_offset(xi, ui, grad_prev, xj, wall_normal[j - params.fluid_count], rho0, dt, True)
+    compression = wp.max(particle_density[i] / rho0 - 1.0, 0.0)
+    truncation = wp.dot(moment, grad_prev)
+    ppe_rhs[i] = -rho0 * div / dt + density_relaxation * rho0 * compression / (dt * dt) + wall - truncation
+    ppe_diag[i] = wp.max(diag, 1.0e-30)
+
+
+@wp.kernel
+def apply_ppe_operator(
+    particle_x: wp.array(dtype=wp.vec3),
+    particle_free_surface: wp.array(dtype=wp.int32),
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    params: SphParams,
+    pressure: wp.array(dtype=float),
+    # outputs
+    result: wp.array(dtype=float),
+):
+    i = wp.tid()
+    pi = pressure[i]
+    if particle_free_surface[i] != 0:
+        result[i] = pi
+        return
+    xi = particle_x[i]
+    acc = float(0.0)
+    start = neighbor_start[i]
+    for k in range(start, start + neighbor_count[i]):
+        j = neighbor_index[k]
+        if j < params.fluid_count:
+            rij = xi - particle_x[j]
+            r = wp.length(rij)
+            a = -2.0 * params.volume * laplacian_factor(rij, r, params.support, params.kernel_norm, params.eta2)
+            pj = float(0.0)
+            if particle_free_surface[j] == 0:
+                pj = pressure[j]
+            acc += a * (pi - pj)
+    result[i] = acc
+
+
+@wp.kernel
+def solve_jacobi_sweep(
+    particle_x: wp.array(dtype=wp.vec3),
+    particle_free_surface: wp.array(dtype=wp.int32),
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    params: SphParams,
+    ppe_rhs: wp.array(dtype=float),
+    ppe_diag: wp.array(dtype=float),
+    relaxation: float,
+    pressure_in: wp.array(dtype=float),
+    # outputs
+    pressure_out: wp.array(dtype=float),
+):
+    i = wp.tid()
+    if particle_free_surface[i] != 0:
+        pressure_out[i] = 0.0
+        return
+    xi = particle_x[i]
+    off = float(0.0)
+    start = neighbor_start[i]
+    for k in range(start, start + neighbor_count[i]):
+        j = neighbor_index[k]
+        if j < params.fluid_count:
+            if particle_free_surface[j] == 0:
+                rij = xi - particle_x[j]
+                r = wp.length(rij)
+                a = -2.0 * params.volume * laplacian_factor(rij, r, params.support, params.kernel_norm, params.eta2)
+                off += a * pressure_in[j]
+    p_jacobi = (ppe_rhs[i] + off) / ppe_diag[i]
+    pressure_out[i] = (1.0 - relaxation) * pressure_in[i] + relaxation * p_jacobi
+
+
+@wp.kernel
+def solve_residual(
+    ppe_rhs: wp.array(dtype=float),
+    operator_result: wp.array(dtype=float),
+    # outputs
+    residual: wp.array(dtype=float),
+):
+    i = wp.tid()
+    residual[i] = ppe_rhs[i] - operator_result[i]
+
+
+@wp.kernel
+def solve_cg_precondition(
+    residual: wp.array(dtype=float),
+    ppe_diag: wp.array(dtype=float),
+    # outputs
+    z: wp.array(dtype=float),
+):
+    i = wp.tid()
+    z[i] = residual[i] / ppe_diag[i]
+
+
+@wp.kernel
+def solve_cg_step(
+    alpha: float,
+    direction: wp.array(dtype=float),
+    operator_direction: wp.array(dtype=float),
+    # outputs
+    pressure: wp.array(dtype=float),
+    residual: wp.array(dtype=float),
+):
+    i = wp.tid()
+    pressure[i] = pressure[i] + alpha * direction[i]
+    residual[i] = residual[i] - alpha * operator_direction[i]
+
+
+@wp.kernel
+def solve_cg_direction(
+    z: wp.array(dtype=float),
+    beta: float,
+    # outputs
+    direction: wp.array(dtype=float),
+):
+    i = wp.tid()
+    direction[i] = z[i] + beta * direction[i]
+
+
+@wp.kernel
+def apply_pressure_correction(
+    particle_x: wp.array(dtype=wp.vec3),
+    particle_v_star: wp.array(dtype=wp.vec3),
+    particle_renorm: wp.array(dtype=wp.mat33),
+    particle_free_surface: wp.array(dtype=wp.int32),
+    wall_normal: wp.array(dtype=wp.vec3),
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    params: SphParams,
+    pressure: wp.array(dtype=float),
+    dt: float,
+    # outputs
+    particle_v: wp.array(dtype=wp.vec3),
+    particle_pressure_grad: wp.array(dtype=wp.vec3),
+):
+    # particle_pressure_grad holds the previous step's gradient on entry (for the wall ghosts).
+    # u^{n+1} = u* - dt / rho0 L_i sum_j V (p_j - p_i) grad W_ij  (renormalised, first-order consistent)
+    i = wp.tid()
+    xi = particle_x[i]
+    ui = particle_v_star[i]
+    pi = pressure[i]
+    rho0 = params.rest_density
+    two_sided = particle_free_surface[i] == 0
+    grad_prev = particle_pressure_grad[i]
+    g = wp.vec3(0.0)
+    start = neighbor_start[i]
+    for k in range(start, start + neighbor_count[i]):
+        j = neighbor_index[k]
+        xj = particle_x[j]
+        rij = xi - xj
+        r = wp.length(rij)
+        dp = float(0.0)
+        if j < params.fluid_count:
+            dp = pressure[j] - pi
+        else:
+            dp = wall_ghost_offset(xi, ui, grad_prev, xj, wall_normal[j - params.fluid_count], rho0, dt, two_sided)
+        g += params.volume * dp * cubic_grad(rij, r, params.support, params.kernel_norm)
+    grad_p = particle_renorm[i] * g
+    particle_pressure_grad[i] = grad_p
+    particle_v[i] = ui - (dt / rho0) * grad_p
