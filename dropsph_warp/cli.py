@@ -1,0 +1,227 @@
+"""Command-line interface: ``dropsph check | run | plan``.
+
+Input problems (bad scene files, bad ``--set``, missing files) are printed as one line,
+``dropsph: error: <message>``, on stderr with exit status 2 and no traceback; argparse usage errors also
+exit with 2.  Nothing heavy is imported at module level: ``check`` never imports Warp, and ``run`` /
+``plan`` import their modules only after the scene has been validated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from .errors import InputError
+
+if TYPE_CHECKING:
+    from .spec import SceneSpec
+
+PROG = "dropsph"
+DEFAULT_SCENE = "droplet_on_plate.toml"
+
+EXIT_OK = 0
+EXIT_RUNTIME = 1
+EXIT_INPUT = 2
+EXIT_INTERRUPTED = 130
+
+
+def _device(text: str) -> str:
+    if re.fullmatch(r"cpu|cuda(:\d+)?", text):
+        return text
+    raise argparse.ArgumentTypeError(f"invalid device {text!r}: use cpu, cuda or cuda:N")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid frame count {text!r}: must be a whole number >= 1") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"invalid frame count {text!r}: must be a whole number >= 1")
+    return n
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="ISPH simulation of liquid droplets hitting solid surfaces, on NVIDIA Warp.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def add_set(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--set",
+            dest="overrides",
+            action="append",
+            default=[],
+            metavar="KEY=VALUE",
+            help="override a scene value, e.g. --set numerics.particle_spacing=4e-4 or --set fluid.0.radius=0.004 "
+            "(VALUE is read as TOML; repeatable)",
+        )
+
+    p_check = sub.add_parser("check", help="validate a scene file and print a summary")
+    p_check.add_argument("scene", metavar="SCENE.toml", help="scene file")
+    add_set(p_check)
+
+    p_run = sub.add_parser("run", help="simulate a scene and write a USD cache")
+    p_run.add_argument(
+        "scene",
+        metavar="SCENE.toml",
+        nargs="?",
+        default=None,
+        help=f"scene file (default: the built-in {DEFAULT_SCENE})",
+    )
+    p_run.add_argument("--device", type=_device, default=None, help="Warp device: cpu, cuda or cuda:N")
+    p_run.add_argument("--out", metavar="PATH", default=None, help="output USD file (overrides output.path)")
+    p_run.add_argument("--frames", type=_positive_int, default=None, help="number of frames (overrides output)")
+    add_set(p_run)
+    p_run.add_argument("--quiet", action="store_true", help="no progress output")
+
+    p_plan = sub.add_parser("plan", help="describe what a run of the scene would do")
+    p_plan.add_argument("scene", metavar="SCENE.toml", help="scene file")
+    add_set(p_plan)
+    return parser
+
+
+def _default_scene_text() -> tuple[str, str, Path | None]:
+    """Text, display name and path (if it is a plain file) of the built-in default scene."""
+    from importlib import resources
+
+    try:
+        res = resources.files("dropsph_warp.scenes") / DEFAULT_SCENE
+        if res.is_file():
+            path = res if isinstance(res, Path) else None
+            return res.read_text(encoding="utf-8"), f"{DEFAULT_SCENE} (built-in)", path
+    except (ModuleNotFoundError, FileNotFoundError, NotADirectoryError):
+        pass
+    # Source checkout that is not installed: scenes/ sits next to the package directory.
+    path = Path(__file__).resolve().parent.parent / "scenes" / DEFAULT_SCENE
+    if path.is_file():
+        return path.read_text(encoding="utf-8"), str(path), path
+    raise InputError(
+        f"the built-in default scene {DEFAULT_SCENE} is not installed; give a scene file: dropsph run SCENE.toml"
+    )
+
+
+def _load(scene: str | None, overrides: list) -> SceneSpec:
+    from .scene_parser import parse_scene, parse_scene_text
+
+    if scene is None:
+        text, name, path = _default_scene_text()
+        return parse_scene_text(text, name, overrides, source=path)
+    return parse_scene(scene, overrides)
+
+
+def _summary(spec: SceneSpec) -> str:
+    from .scene_parser import estimate_fluid_particles
+
+    d = spec.dimension
+    g = "{:.6g}".format
+
+    def vec(v) -> str:
+        return "(" + ", ".join(g(c) for c in v[:d]) + ")"
+
+    n = spec.numerics
+    count = estimate_fluid_particles(spec)
+    where = f" ({spec.source})" if spec.source is not None else ""
+    lines = [f"scene:    {spec.name}, {d}D{where}"]
+    if spec.description:
+        lines.append(f"          {' '.join(spec.description.split())}")
+    lines.append(f"domain:   {vec(spec.domain.lower)} .. {vec(spec.domain.upper)} m")
+    lines.append(
+        f"fluid:    {len(spec.fluids)} bod{'y' if len(spec.fluids) == 1 else 'ies'}, about {round(count):,} particles "
+        f"at dx = {g(n.particle_spacing)} m (h = {g(spec.support_radius)} m)"
+    )
+    for f in spec.fluids:
+        shape = (
+            f"sphere r = {g(f.radius)} m at {vec(f.center)}"
+            if f.shape == "sphere"
+            else f"box {vec(f.lower)} .. {vec(f.upper)}"
+        )
+        moving = f", velocity {vec(f.velocity)} m/s" if any(f.velocity) else ""
+        lines.append(f"  - {f.name}: {shape}{moving}")
+    lines.append(f"solids:   {len(spec.solids) or 'none'}")
+    for s in spec.solids:
+        shape = (
+            f"plane through {vec(s.point)}, normal {vec(s.normal)}"
+            if s.shape == "plane"
+            else f"box {vec(s.lower)} .. {vec(s.upper)}"
+        )
+        lines.append(f"  - {s.name}: {shape}, contact angle {g(s.contact_angle)} deg, adhesion {g(s.adhesion)}")
+    p = spec.physics
+    lines.append(
+        f"physics:  rho = {g(p.density)} kg/m^3, mu = {g(p.viscosity)} Pa s, g = {vec(p.gravity)} m/s^2, "
+        f"sigma = {g(p.surface_tension)} N/m, wetting {p.wetting}"
+    )
+    lines.append(
+        f"solver:   {n.pressure_solver} (tolerance {g(n.pressure_tolerance)}, at most {n.pressure_max_iterations} "
+        f"iterations), dt in [{g(n.dt_min)}, {g(n.dt_max)}] s"
+    )
+    o = spec.output
+    lines.append(f"output:   {o.frames} frames at {g(o.fps)} fps ({g(o.frames / o.fps)} s) -> {o.path}")
+    return "\n".join(lines)
+
+
+def _error(message: object) -> int:
+    text = " ".join(str(message).splitlines()) or "unknown error"
+    print(f"{PROG}: error: {text}", file=sys.stderr)
+    return EXIT_INPUT
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    spec = _load(args.scene, args.overrides)
+    print(_summary(spec))
+    return EXIT_OK
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    overrides: list = list(args.overrides)
+    if args.out is not None:
+        overrides.append(("output.path", args.out, "--out"))
+    if args.frames is not None:
+        overrides.append(("output.frames", args.frames, "--frames"))
+    spec = _load(args.scene, overrides)  # everything is validated before the simulator is imported
+    try:
+        from dropsph_warp.runner import run_scene
+    except ModuleNotFoundError as exc:
+        print(f"{PROG}: error: cannot load the simulator: {exc}", file=sys.stderr)
+        return EXIT_RUNTIME
+    run_scene(spec, device=args.device, progress=not args.quiet)
+    return EXIT_OK
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    spec = _load(args.scene, args.overrides)
+    try:
+        from dropsph_warp.plan import describe_plan
+    except ModuleNotFoundError as exc:
+        print(f"{PROG}: error: cannot load the planner: {exc}", file=sys.stderr)
+        return EXIT_RUNTIME
+    print(describe_plan(spec))
+    return EXIT_OK
+
+
+_COMMANDS = {"check": _cmd_check, "run": _cmd_run, "plan": _cmd_plan}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit status (0 ok, 1 runtime problem, 2 bad input or usage, 130 interrupted)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)  # exits with 2 on usage errors
+    try:
+        return _COMMANDS[args.command](args)
+    except (InputError, FileNotFoundError) as exc:
+        if isinstance(exc, FileNotFoundError) and exc.filename is not None:
+            return _error(f"{exc.filename}: {exc.strerror or 'file not found'}")
+        return _error(exc)
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
