@@ -119,7 +119,9 @@ class Solver:
         self._launch(dk.compute_geometry, n, [state_in.particle_x, *lists, p],
                      [state_out.particle_density, self.divergence, self.color_grad, self.renorm])
         threshold = self.spec.free_surface_divergence
-        self._launch(fk.compute_free_surface, n, [self.divergence, threshold], [state_out.particle_free_surface])
+        self._launch(fk.compute_free_surface, n,
+                     [state_in.particle_x, self.divergence, self.color_grad, *lists, p, threshold],
+                     [state_out.particle_free_surface])
 
         if self.has_gravity:
             self._launch(ik.apply_gravity, n, [p], [self.acc])

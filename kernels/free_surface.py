@@ -1,19 +1,53 @@
-"""Free-surface detection from the position divergence (Lee et al. 2008): div r = d in the bulk."""
+"""Free-surface detection.
+
+Two tests (walls count as neighbours in both):
+- position divergence div r_i = -sum_j V r_ij . grad W_ij below ``threshold`` (Lee et al. 2008; d in
+  the bulk, ~d/2 on a flat surface);
+- for near-bulk candidates (div r < 0.95 d) the empty-umbrella scan of Marrone et al. 2010: i is on the
+  surface when no neighbour j has |x_ij| < sqrt(2) dx and |x_j - T| < dx, with T = x_i + dx n_i and
+  n_i = -grad C_i / |grad C_i|.  It catches particles a divergence threshold misses, such as the top
+  row along a wall whose particles fill part of the support.
+"""
 
 import warp as wp
+
+from .params import SphParams
 
 wp.set_module_options({"enable_backward": False})
 
 
 @wp.kernel
 def compute_free_surface(
+    particle_x: wp.array(dtype=wp.vec3),
     particle_divergence: wp.array(dtype=float),
+    particle_color_grad: wp.array(dtype=wp.vec3),
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    params: SphParams,
     threshold: float,
     # outputs
     particle_free_surface: wp.array(dtype=wp.int32),
 ):
     i = wp.tid()
+    div = particle_divergence[i]
     flag = int(0)
-    if particle_divergence[i] < threshold:
+    if div < threshold:
         flag = 1
+    elif div < 0.95 * float(params.dimension):
+        gc = particle_color_grad[i]
+        gl = wp.length(gc)
+        if gl > 1.0e-6 / params.spacing:
+            dx = params.spacing
+            xi = particle_x[i]
+            target = xi - (dx / gl) * gc
+            empty = int(1)
+            start = neighbor_start[i]
+            for k in range(start, start + neighbor_count[i]):
+                xj = particle_x[neighbor_index[k]]
+                if wp.length(xj - xi) < 1.41421356 * dx:
+                    if wp.length(xj - target) < dx:
+                        empty = 0
+            if empty == 1:
+                flag = 1
     particle_free_surface[i] = flag
