@@ -120,7 +120,7 @@ class Solver:
                      [state_out.particle_density, self.divergence, self.color_grad, self.renorm])
         threshold = self.spec.free_surface_divergence
         self._launch(fk.compute_free_surface, n,
-                     [state_in.particle_x, self.divergence, self.color_grad, *lists, p, threshold],
+                     [state_in.particle_x, self.divergence, state_out.particle_density, self.color_grad, *lists, p, threshold],
                      [state_out.particle_free_surface])
 
         if self.has_gravity:
@@ -141,19 +141,24 @@ class Solver:
         max_speed, max_acc = (float(v) for v in self.maxima.numpy())
         if self.counters.numpy()[0] > 0:
             raise SimulationError(self._nonfinite_message(state_in))
+        dt_adaptive = self.time_step_limit(max_speed, max_acc)
         if dt is None:
-            dt = self.time_step_limit(max_speed, max_acc)
+            dt = dt_adaptive
             if dt < self.spec.numerics.dt_min:
                 raise SimulationError(
                     f"time step {dt:.3e} s fell below numerics.dt_min = {self.spec.numerics.dt_min:.3e} s "
                     f"(max speed {max_speed:.3e} m/s, max acceleration {max_acc:.3e} m/s^2)"
                 )
-            dt = min(dt, dt_cap)
+            if dt_cap < dt:
+                dt = dt_cap
+            elif dt_cap < 2.0 * dt:
+                dt = 0.5 * dt_cap  # two even steps to the frame instead of a full one and a sliver
+        density_dt = max(dt, dt_adaptive)
 
         self._launch(ik.integrate_velocity, n, [state_in.particle_v, self.acc, dt], [self.v_star])
         self._launch(pk.compute_ppe_system, n,
                      [state_in.particle_x, self.v_star, state_out.particle_density, state_out.particle_free_surface,
-                      self.grad_p, model.wall_normal, *lists, p, dt, self.spec.numerics.density_relaxation],
+                      self.grad_p, model.wall_normal, *lists, p, dt, self.spec.numerics.density_relaxation, density_dt],
                      [self.rhs, self.diag])
         self.operator.bind(state_in.particle_x, state_out.particle_free_surface, nb, p, n)
         if state_out.particle_pressure is not state_in.particle_pressure:
@@ -172,7 +177,7 @@ class Solver:
         if self.shifting:
             self._launch(sk.apply_shifting, n,
                          [state_out.particle_v, self.color_grad, state_out.particle_free_surface, *lists, p,
-                          self.spec.numerics.shifting, dt],
+                          self.spec.numerics.shifting, max_speed, dt],
                          [state_out.particle_x])
         guard_hits = int(self.counters.numpy()[1])
         return StepInfo(dt, result.iterations, result.residual, result.converged, max_speed, guard_hits)

@@ -7,6 +7,10 @@ Two tests (walls count as neighbours in both):
   surface when no neighbour j has |x_ij| < sqrt(2) dx and |x_j - T| < dx, with T = x_i + dx n_i and
   n_i = -grad C_i / |grad C_i|.  It catches particles a divergence threshold misses, such as the top
   row along a wall whose particles fill part of the support.
+
+A particle whose SPH density is at least 0.95 rho0 has a full support and is never flagged: the cubic
+spline's gradient vanishes at r -> 0, so a clump of particles has a small div r although it is dense,
+and making it a p = 0 Dirichlet row would let the clump collapse further.
 """
 
 import warp as wp
@@ -20,6 +24,7 @@ wp.set_module_options({"enable_backward": False})
 def compute_free_surface(
     particle_x: wp.array(dtype=wp.vec3),
     particle_divergence: wp.array(dtype=float),
+    particle_density: wp.array(dtype=float),
     particle_color_grad: wp.array(dtype=wp.vec3),
     neighbor_start: wp.array(dtype=wp.int32),
     neighbor_count: wp.array(dtype=wp.int32),
@@ -32,7 +37,9 @@ def compute_free_surface(
     i = wp.tid()
     div = particle_divergence[i]
     flag = int(0)
-    if div < threshold:
+    if particle_density[i] >= 0.95 * params.rest_density:
+        flag = 0
+    elif div < threshold:
         flag = 1
     elif div < 0.95 * float(params.dimension):
         gc = particle_color_grad[i]

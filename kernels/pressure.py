@@ -4,10 +4,12 @@ For every fluid particle i that is not on the free surface (Cummins & Rudman 199
 
     sum_j a_ij (p_i - p_j) = b_i,      a_ij = -2 V F_ij >= 0,   F_ij = r_ij.grad W_ij / (r^2 + eta^2)
 
-    b_i = -rho0 (div u*)_i / dt  +  alpha rho0 max(rho_i / rho0 - 1, 0) / dt^2  +  sum_w a_iw D_iw
+    b_i = -rho0 (div u*)_i / dt  +  alpha rho0 (rho_i / rho0 - 1) / (dt dt_a)  +  sum_w a_iw D_iw
 
 with the velocity divergence (div u*)_i = sum_j V (u*_j - u*_i).grad W_ij over fluid neighbours and a
-density-invariance share alpha that stops volume drift.  Free-surface particles are Dirichlet rows
+density-invariance share alpha that stops volume drift (two-sided where the support is full, i.e. no
+free-surface neighbour; compression only next to the surface, where the truncated support lowers rho).  dt_a >= dt is the adaptive step: a step
+shortened to land on a frame must not turn a fixed density error into a velocity ~ 1/dt.  Free-surface particles are Dirichlet rows
 p = 0 (identity rows, and left out of their neighbours' rows so the matrix stays symmetric).
 
 Walls are a Neumann condition through mirrored ghost pressures: a wall neighbour w of i carries
@@ -67,6 +69,7 @@ def compute_ppe_system(
     params: SphParams,
     dt: float,
     density_relaxation: float,
+    density_dt: float,
     # outputs
     ppe_rhs: wp.array(dtype=float),
     ppe_diag: wp.array(dtype=float),
@@ -87,6 +90,7 @@ def compute_ppe_system(
     diag = float(0.0)
     wall = float(0.0)
     moment = wp.vec3(0.0)
+    near_surface = int(0)
     start = neighbor_start[i]
     for k in range(start, start + neighbor_count[i]):
         j = neighbor_index[k]
@@ -98,11 +102,14 @@ def compute_ppe_system(
         if j < params.fluid_count:
             div += vol * wp.dot(particle_v_star[j] - ui, cubic_grad(rij, r, h, norm))
             diag += a
+            near_surface = wp.max(near_surface, particle_free_surface[j])
         else:
             wall += a * wall_ghost_offset(xi, ui, grad_prev, xj, wall_normal[j - params.fluid_count], rho0, dt, True)
-    compression = wp.max(particle_density[i] / rho0 - 1.0, 0.0)
+    compression = particle_density[i] / rho0 - 1.0
+    if near_surface != 0:
+        compression = wp.max(compression, 0.0)
     truncation = wp.dot(moment, grad_prev)
-    ppe_rhs[i] = -rho0 * div / dt + density_relaxation * rho0 * compression / (dt * dt) + wall - truncation
+    ppe_rhs[i] = -rho0 * div / dt + density_relaxation * rho0 * compression / (dt * density_dt) + wall - truncation
     ppe_diag[i] = wp.max(diag, 1.0e-30)
 
 

@@ -1,5 +1,8 @@
-"""Fickian particle shifting (Lind et al. 2012): dr = -A h |u_i| dt grad C_i, with the normal component
-removed for particles on or next to the free surface, and |dr| capped at 0.1 dx."""
+"""Fickian particle shifting (Lind et al. 2012): dr = -A h U dt grad C_i, with the normal component
+removed for particles on or next to the free surface, and |dr| capped at 0.1 dx.
+
+U is the step's maximum speed (as Xu et al. 2009), not the particle's own: stagnation points, where
+|u_i| -> 0, are where particles pile up along streamlines and shifting is needed most."""
 
 import warp as wp
 
@@ -18,13 +21,14 @@ def apply_shifting(
     neighbor_index: wp.array(dtype=wp.int32),
     params: SphParams,
     coefficient: float,
+    max_speed: float,
     dt: float,
     # outputs
     particle_x: wp.array(dtype=wp.vec3),
 ):
     i = wp.tid()
     grad_c = particle_color_grad[i]
-    dr = -coefficient * params.support * wp.length(particle_v[i]) * dt * grad_c
+    dr = -coefficient * params.support * max_speed * dt * grad_c
     near_surface = particle_free_surface[i] != 0
     start = neighbor_start[i]
     for k in range(start, start + neighbor_count[i]):

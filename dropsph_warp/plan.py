@@ -1,0 +1,65 @@
+"""The step plan: which passes and kernels one step of a scene launches, decided from the scene alone.
+
+The solver launches exactly these (a test compares its recorded launches with :func:`step_plan`);
+a term that is off appears nowhere, allocates nothing and its kernels are never compiled.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .spec import SceneSpec
+
+
+@dataclass(frozen=True)
+class PlanStage:
+    """One stage of a step: a name, the kernels it launches, and why it is there."""
+
+    name: str
+    kernels: tuple[str, ...]
+    reason: str
+
+
+def step_plan(spec: SceneSpec) -> list[PlanStage]:
+    """The stages of one step of ``spec``, in launch order."""
+    from .terms import active_terms
+
+    stages = [
+        PlanStage("neighbors", ("count_neighbors", "array_scan", "fill_neighbors"), "hash grid -> neighbour list"),
+        PlanStage("geometry", ("compute_geometry",), "density, div r, colour gradient, renormalisation"),
+        PlanStage("free_surface", ("compute_free_surface",), "Dirichlet rows of the PPE"),
+    ]
+    if any(g != 0.0 for g in spec.physics.gravity):
+        stages.append(PlanStage("gravity", ("apply_gravity",), f"g = {spec.physics.gravity} m/s^2"))
+    else:
+        stages.append(PlanStage("clear_acceleration", ("clear_vec3",), "no gravity"))
+    for term in active_terms(spec):
+        stages.append(PlanStage(term.name, term.kernel_names, term.citation))
+    stages.append(PlanStage("time_step", ("compute_step_maxima",), "adaptive dt, NaN guard"))
+    stages.append(PlanStage("predict", ("integrate_velocity",), "u* = u + dt a"))
+    stages.append(PlanStage("ppe_system", ("compute_ppe_system",), "source, diagonal, wall ghosts"))
+    if spec.numerics.pressure_solver == "cg":
+        solve = ("apply_ppe_operator", "solve_residual", "solve_cg_precondition", "solve_cg_step",
+                 "solve_cg_direction", "array_inner")
+    else:
+        solve = ("apply_ppe_operator", "solve_residual", "solve_jacobi_sweep", "array_inner")
+    stages.append(PlanStage(f"ppe_solve_{spec.numerics.pressure_solver}", solve,
+                            f"to relative residual {spec.numerics.pressure_tolerance:g}"))
+    stages.append(PlanStage("pressure_correction", ("apply_pressure_correction",), "u = u* - dt grad p / rho0"))
+    stages.append(PlanStage("integrate", ("integrate_positions",), "x = x + dt u, wall guard"))
+    if spec.numerics.shifting > 0.0:
+        stages.append(PlanStage("shifting", ("apply_shifting",), f"Lind 2012, A = {spec.numerics.shifting:g}"))
+    return stages
+
+
+def planned_kernels(spec: SceneSpec) -> set[str]:
+    """All kernel names one step of ``spec`` may launch."""
+    return {k for stage in step_plan(spec) for k in stage.kernels}
+
+
+def describe_plan(spec: SceneSpec) -> str:
+    """A human-readable step plan (``dropsph plan SCENE.toml``)."""
+    lines = [f"step plan for {spec.name!r} ({spec.dimension}D, solver {spec.numerics.pressure_solver}):"]
+    for i, stage in enumerate(step_plan(spec), 1):
+        lines.append(f"{i:3d}. {stage.name:<24} {', '.join(stage.kernels):<60} # {stage.reason}")
+    return "\n".join(lines)

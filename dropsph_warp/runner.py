@@ -1,0 +1,112 @@
+"""Run a scene to its end: frames with a progress bar, a USD cache, and per-frame metrics JSON."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .spec import SceneSpec
+
+
+@dataclass
+class RunResult:
+    """Summary of a finished run: outputs, frames, steps, simulated time [s], wall time [s]."""
+
+    usd_path: Path
+    metrics_path: Path
+    frames: int
+    steps: int
+    simulated_time: float
+    wall_time: float
+    ppe_iterations_mean: float
+    removed_particles: int
+    device: str
+
+    @property
+    def steps_per_second(self) -> float:
+        return self.steps / self.wall_time if self.wall_time > 0 else float("nan")
+
+
+def metrics_path_for(usd_path: Path) -> Path:
+    """``out/drop.usdc`` -> ``out/drop.metrics.json``."""
+    return usd_path.with_name(usd_path.stem + ".metrics.json")
+
+
+def _first_plane(spec: SceneSpec):
+    for solid in spec.solids:
+        if solid.shape == "plane":
+            return solid.point, solid.normal
+    return None, None
+
+
+def scene_metadata(spec: SceneSpec, device: str) -> dict:
+    """Scene parameters stored in the USD layer's customLayerData."""
+    return {
+        "dropsph": {
+            "scene": spec.name,
+            "source": str(spec.source) if spec.source else "",
+            "dimension": spec.dimension,
+            "device": device,
+            "physics": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(spec.physics).items()},
+            "numerics": {k: v for k, v in asdict(spec.numerics).items() if v is not None},
+        }
+    }
+
+
+def run_scene(spec: SceneSpec, device: str | None = None, progress: bool = True, out: str | None = None) -> RunResult:
+    """Simulate ``spec.output.frames`` frames and write the USD cache and the metrics JSON."""
+    from .io.usd_cache import UsdCacheWriter
+    from .metrics import MetricsRecorder
+    from .simulation import Simulation
+
+    sim = Simulation(spec, device)
+    usd_path = Path(out or spec.output.path)
+    wall_point, wall_normal = _first_plane(spec)
+    recorder = MetricsRecorder(
+        particle_mass=sim.model.params.mass, dx=spec.numerics.particle_spacing, dimension=spec.dimension,
+        support_radius=spec.support_radius, sigma=spec.physics.surface_tension,
+        wall_point=wall_point, wall_normal=wall_normal,
+        metadata={"scene": spec.name, "device": sim.device, "fps": spec.output.fps},
+    )
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=spec.output.frames, unit="frame", desc=spec.name, dynamic_ncols=True)
+    t0 = time.perf_counter()
+    with UsdCacheWriter(usd_path, spec.output.fps, spec.particle_radius,
+                        scene_metadata=scene_metadata(spec, sim.device),
+                        solid_positions=sim.solid_positions() if sim.model.boundary_count else None,
+                        solid_radius=spec.particle_radius) as writer:
+        _write_frame(sim, writer, recorder)
+        for _ in range(spec.output.frames):
+            steps = sim.advance_frame()
+            _write_frame(sim, writer, recorder)
+            if bar is not None:
+                info = sim.last_step
+                bar.set_postfix_str(
+                    f"t={sim.time * 1e3:.2f} ms steps={sim.steps} (+{steps}) dt={info.dt:.2e} s ppe={info.ppe_iterations}"
+                )
+                bar.update(1)
+    wall = time.perf_counter() - t0
+    if bar is not None:
+        bar.close()
+    metrics_path = recorder.write_json(metrics_path_for(usd_path))
+    return RunResult(
+        usd_path=usd_path, metrics_path=Path(metrics_path), frames=spec.output.frames, steps=sim.steps,
+        simulated_time=sim.time, wall_time=wall,
+        ppe_iterations_mean=sim.ppe_iterations_total / max(sim.steps, 1),
+        removed_particles=sim.removed_count, device=sim.device,
+    )
+
+
+def _write_frame(sim, writer, recorder) -> None:
+    x = sim.positions()
+    v = sim.velocities()
+    fs = sim.free_surface()
+    writer.add_frame(sim.frame, x, v, sim.ids(), density=sim.density(), pressure=sim.pressure(),
+                     free_surface=fs.astype(np.int32))
+    recorder.record(sim.time, x, v, fs)
