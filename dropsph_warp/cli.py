@@ -185,12 +185,33 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.frames is not None:
         overrides.append(("output.frames", args.frames, "--frames"))
     spec = _load(args.scene, overrides)  # everything is validated before the simulator is imported
+    import warp as wp
+
+    wp.config.log_level = 30  # warnings and errors only (no per-module load lines)
     try:
         from dropsph_warp.runner import run_scene
     except ModuleNotFoundError as exc:
         print(f"{PROG}: error: cannot load the simulator: {exc}", file=sys.stderr)
         return EXIT_RUNTIME
-    run_scene(spec, device=args.device, progress=not args.quiet)
+    if args.device and args.device.startswith("cuda") and not wp.is_cuda_available():
+        print(
+            f"{PROG}: error: --device {args.device}: no CUDA device is available here (use --device cpu)",
+            file=sys.stderr,
+        )
+        return EXIT_INPUT
+    from dropsph_warp.solver import SimulationError
+
+    try:
+        result = run_scene(spec, device=args.device, progress=not args.quiet)
+    except SimulationError as exc:
+        print(f"{PROG}: error: simulation stopped: {exc}", file=sys.stderr)
+        return EXIT_RUNTIME
+    print(
+        f"{spec.name}: {result.frames} frames, {result.steps} steps, {result.simulated_time * 1e3:.2f} ms simulated "
+        f"in {result.wall_time:.1f} s on {result.device} ({result.steps_per_second:.1f} steps/s, "
+        f"mean PPE iterations {result.ppe_iterations_mean:.1f}); removed {result.removed_particles} particles\n"
+        f"  USD cache: {result.usd_path}\n  metrics:   {result.metrics_path}"
+    )
     return EXIT_OK
 
 

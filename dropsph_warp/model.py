@@ -118,7 +118,9 @@ def build_model(spec: SceneSpec, device: str | None = None) -> Model:
         boundary=boundary,
         wall_normal=_vec3_array(boundary.normals, device),
         wall_depth=_float_array(boundary.depths, device),
-        wall_solid=wp.array(np.append(boundary.solid_index, 0)[: max(len(boundary.solid_index), 1)], dtype=wp.int32, device=device),
+        wall_solid=wp.array(
+            np.append(boundary.solid_index, 0)[: max(len(boundary.solid_index), 1)], dtype=wp.int32, device=device
+        ),
         initial_fluid_x=fluid_x,
         initial_fluid_v=fluid_v,
         particle_ids=np.arange(n, dtype=np.int64),

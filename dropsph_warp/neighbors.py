@@ -30,8 +30,13 @@ class NeighborList:
             self.count = wp.zeros(fluid_count, dtype=wp.int32, device=self.device)
             self.start = wp.zeros(fluid_count, dtype=wp.int32, device=self.device)
         self.grid.build(particle_x, self.radius)
-        wp.launch(nk.count_neighbors, dim=fluid_count, inputs=[self.grid.id, particle_x, self.radius],
-                  outputs=[self.count], device=self.device)
+        wp.launch(
+            nk.count_neighbors,
+            dim=fluid_count,
+            inputs=[self.grid.id, particle_x, self.radius],
+            outputs=[self.count],
+            device=self.device,
+        )
         wp.utils.array_scan(self.count, self.start, inclusive=False)
         if fluid_count == 0:
             self.total = 0
@@ -44,8 +49,13 @@ class NeighborList:
         if self.index.shape[0] < self.total:
             # 25% headroom so the list is not reallocated every step as a drop spreads.
             self.index = wp.zeros(int(self.total * 1.25) + 16, dtype=wp.int32, device=self.device)
-        wp.launch(nk.fill_neighbors, dim=fluid_count, inputs=[self.grid.id, particle_x, self.radius, self.start],
-                  outputs=[self.index], device=self.device)
+        wp.launch(
+            nk.fill_neighbors,
+            dim=fluid_count,
+            inputs=[self.grid.id, particle_x, self.radius, self.start],
+            outputs=[self.index],
+            device=self.device,
+        )
 
     def as_sets(self) -> list[set[int]]:
         """The lists on the host as one set per fluid particle (for tests)."""

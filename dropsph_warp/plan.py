@@ -39,12 +39,23 @@ def step_plan(spec: SceneSpec) -> list[PlanStage]:
     stages.append(PlanStage("predict", ("integrate_velocity",), "u* = u + dt a"))
     stages.append(PlanStage("ppe_system", ("compute_ppe_system",), "source, diagonal, wall ghosts"))
     if spec.numerics.pressure_solver == "cg":
-        solve = ("apply_ppe_operator", "solve_residual", "solve_cg_precondition", "solve_cg_step",
-                 "solve_cg_direction", "array_inner")
+        solve = (
+            "apply_ppe_operator",
+            "solve_residual",
+            "solve_cg_precondition",
+            "solve_cg_step",
+            "solve_cg_direction",
+            "array_inner",
+        )
     else:
         solve = ("apply_ppe_operator", "solve_residual", "solve_jacobi_sweep", "array_inner")
-    stages.append(PlanStage(f"ppe_solve_{spec.numerics.pressure_solver}", solve,
-                            f"to relative residual {spec.numerics.pressure_tolerance:g}"))
+    stages.append(
+        PlanStage(
+            f"ppe_solve_{spec.numerics.pressure_solver}",
+            solve,
+            f"to relative residual {spec.numerics.pressure_tolerance:g}",
+        )
+    )
     stages.append(PlanStage("pressure_correction", ("apply_pressure_correction",), "u = u* - dt grad p / rho0"))
     stages.append(PlanStage("integrate", ("integrate_positions",), "x = x + dt u, wall guard"))
     if spec.numerics.shifting > 0.0:

@@ -84,8 +84,13 @@ class JacobiSolver:
         rel = self._residual(op, rhs, cur) / b_norm
         while rel > self.tolerance and it < self.max_iterations:
             for _ in range(min(self.check_every, self.max_iterations - it)):
-                wp.launch(pk.solve_jacobi_sweep, dim=n, inputs=[*op.args, rhs, diag, self.relaxation, cur],
-                          outputs=[nxt], device=self.device)
+                wp.launch(
+                    pk.solve_jacobi_sweep,
+                    dim=n,
+                    inputs=[*op.args, rhs, diag, self.relaxation, cur],
+                    outputs=[nxt],
+                    device=self.device,
+                )
                 cur, nxt = nxt, cur
                 it += 1
             rel = self._residual(op, rhs, cur) / b_norm
@@ -133,8 +138,9 @@ class ConjugateGradientSolver:
             if not d_ad > 0.0:
                 break
             alpha = rz / d_ad
-            wp.launch(pk.solve_cg_step, dim=n, inputs=[alpha, ws.d, ws.ad], outputs=[pressure, ws.r],
-                      device=self.device)
+            wp.launch(
+                pk.solve_cg_step, dim=n, inputs=[alpha, ws.d, ws.ad], outputs=[pressure, ws.r], device=self.device
+            )
             it += 1
             rel = _norm(ws.r) / b_norm
             if rel <= self.tolerance:
@@ -152,6 +158,7 @@ def make_pressure_solver(numerics, device: str):
     if numerics.pressure_solver == "cg":
         return ConjugateGradientSolver(device, numerics.pressure_tolerance, numerics.pressure_max_iterations)
     if numerics.pressure_solver == "jacobi":
-        return JacobiSolver(device, numerics.pressure_tolerance, numerics.pressure_max_iterations,
-                            numerics.jacobi_relaxation)
+        return JacobiSolver(
+            device, numerics.pressure_tolerance, numerics.pressure_max_iterations, numerics.jacobi_relaxation
+        )
     raise ValueError(f"unknown pressure solver {numerics.pressure_solver!r}; allowed: 'cg', 'jacobi'")

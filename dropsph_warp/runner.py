@@ -66,9 +66,13 @@ def run_scene(spec: SceneSpec, device: str | None = None, progress: bool = True,
     usd_path = Path(out or spec.output.path)
     wall_point, wall_normal = _first_plane(spec)
     recorder = MetricsRecorder(
-        particle_mass=sim.model.params.mass, dx=spec.numerics.particle_spacing, dimension=spec.dimension,
-        support_radius=spec.support_radius, sigma=spec.physics.surface_tension,
-        wall_point=wall_point, wall_normal=wall_normal,
+        particle_mass=sim.model.params.mass,
+        dx=spec.numerics.particle_spacing,
+        dimension=spec.dimension,
+        support_radius=spec.support_radius,
+        sigma=spec.physics.surface_tension,
+        wall_point=wall_point,
+        wall_normal=wall_normal,
         metadata={"scene": spec.name, "device": sim.device, "fps": spec.output.fps},
     )
     bar = None
@@ -77,10 +81,14 @@ def run_scene(spec: SceneSpec, device: str | None = None, progress: bool = True,
 
         bar = tqdm(total=spec.output.frames, unit="frame", desc=spec.name, dynamic_ncols=True)
     t0 = time.perf_counter()
-    with UsdCacheWriter(usd_path, spec.output.fps, spec.particle_radius,
-                        scene_metadata=scene_metadata(spec, sim.device),
-                        solid_positions=sim.solid_positions() if sim.model.boundary_count else None,
-                        solid_radius=spec.particle_radius) as writer:
+    with UsdCacheWriter(
+        usd_path,
+        spec.output.fps,
+        spec.particle_radius,
+        scene_metadata=scene_metadata(spec, sim.device),
+        solid_positions=sim.solid_positions() if sim.model.boundary_count else None,
+        solid_radius=spec.particle_radius,
+    ) as writer:
         _write_frame(sim, writer, recorder)
         for _ in range(spec.output.frames):
             steps = sim.advance_frame()
@@ -88,7 +96,8 @@ def run_scene(spec: SceneSpec, device: str | None = None, progress: bool = True,
             if bar is not None:
                 info = sim.last_step
                 bar.set_postfix_str(
-                    f"t={sim.time * 1e3:.2f} ms steps={sim.steps} (+{steps}) dt={info.dt:.2e} s ppe={info.ppe_iterations}"
+                    f"t={sim.time * 1e3:.2f} ms steps={sim.steps} (+{steps}) dt={info.dt:.2e} s "
+                    f"ppe={info.ppe_iterations}"
                 )
                 bar.update(1)
     wall = time.perf_counter() - t0
@@ -96,10 +105,15 @@ def run_scene(spec: SceneSpec, device: str | None = None, progress: bool = True,
         bar.close()
     metrics_path = recorder.write_json(metrics_path_for(usd_path))
     return RunResult(
-        usd_path=usd_path, metrics_path=Path(metrics_path), frames=spec.output.frames, steps=sim.steps,
-        simulated_time=sim.time, wall_time=wall,
+        usd_path=usd_path,
+        metrics_path=Path(metrics_path),
+        frames=spec.output.frames,
+        steps=sim.steps,
+        simulated_time=sim.time,
+        wall_time=wall,
         ppe_iterations_mean=sim.ppe_iterations_total / max(sim.steps, 1),
-        removed_particles=sim.removed_count, device=sim.device,
+        removed_particles=sim.removed_count,
+        device=sim.device,
     )
 
 
@@ -107,6 +121,7 @@ def _write_frame(sim, writer, recorder) -> None:
     x = sim.positions()
     v = sim.velocities()
     fs = sim.free_surface()
-    writer.add_frame(sim.frame, x, v, sim.ids(), density=sim.density(), pressure=sim.pressure(),
-                     free_surface=fs.astype(np.int32))
+    writer.add_frame(
+        sim.frame, x, v, sim.ids(), density=sim.density(), pressure=sim.pressure(), free_surface=fs.astype(np.int32)
+    )
     recorder.record(sim.time, x, v, fs)

@@ -82,9 +82,11 @@ def _sample_plane(solid: SolidSpec, domain: DomainSpec, spacing: float, layers: 
     dims = _axis_counts(dimension)
     corners = np.array(np.meshgrid(*[[lo[a], hi[a]] if a < dims else [0.0] for a in range(3)], indexing="ij"))
     corners = corners.reshape(3, -1).T - p
+
     def span(t):
         proj = corners @ t
         return (np.arange(math.floor(proj.min() / spacing), math.ceil(proj.max() / spacing) + 1) + 0.5) * spacing
+
     u = span(t1)
     v = span(t2) if t2 is not None else np.zeros(1)
     depth = (np.arange(layers) + 0.5) * spacing

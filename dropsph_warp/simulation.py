@@ -1,10 +1,10 @@
 """The scripting API: a scene on a device, advanced by steps, by a time, or by frames.
 
-    import dropsph_warp as dw
-    sim = dw.Simulation.from_scene("scenes/droplet_on_plate.toml", device="cpu",
-                                   overrides=["physics.surface_tension=0.07"])
-    sim.advance_frame()
-    x = sim.positions()        # (N, 3) float32 [m]
+import dropsph_warp as dw
+sim = dw.Simulation.from_scene("scenes/droplet_on_plate.toml", device="cpu",
+                               overrides=["physics.surface_tension=0.07"])
+sim.advance_frame()
+x = sim.positions()        # (N, 3) float32 [m]
 """
 
 from __future__ import annotations

@@ -116,20 +116,36 @@ class Solver:
         if self.launched is not None:
             self.launched += ["count_neighbors", "array_scan", "fill_neighbors"]
         lists = [nb.start, nb.count, nb.index]
-        self._launch(dk.compute_geometry, n, [state_in.particle_x, *lists, p],
-                     [state_out.particle_density, self.divergence, self.color_grad, self.renorm])
+        self._launch(
+            dk.compute_geometry,
+            n,
+            [state_in.particle_x, *lists, p],
+            [state_out.particle_density, self.divergence, self.color_grad, self.renorm],
+        )
         threshold = self.spec.free_surface_divergence
-        self._launch(fk.compute_free_surface, n,
-                     [state_in.particle_x, self.divergence, state_out.particle_density, self.color_grad, *lists, p, threshold],
-                     [state_out.particle_free_surface])
+        self._launch(
+            fk.compute_free_surface,
+            n,
+            [state_in.particle_x, self.divergence, state_out.particle_density, self.color_grad, *lists, p, threshold],
+            [state_out.particle_free_surface],
+        )
 
         if self.has_gravity:
             self._launch(ik.apply_gravity, n, [p], [self.acc])
         else:
             self._launch(ik.clear_vec3, n, [], [self.acc])
-        ctx = StepContext(model, state_in, nb, self.acc, lambda k, d, i, o: self._launch(k, d, i, o),
-                          {"free_surface": state_out.particle_free_surface, "density": state_out.particle_density,
-                           "color_grad": self.color_grad})
+        ctx = StepContext(
+            model,
+            state_in,
+            nb,
+            self.acc,
+            lambda k, d, i, o: self._launch(k, d, i, o),
+            {
+                "free_surface": state_out.particle_free_surface,
+                "density": state_out.particle_density,
+                "color_grad": self.color_grad,
+            },
+        )
         for term in self.terms:
             term.prepare(ctx)
         for term in self.terms:
@@ -156,36 +172,83 @@ class Solver:
         density_dt = max(dt, dt_adaptive)
 
         self._launch(ik.integrate_velocity, n, [state_in.particle_v, self.acc, dt], [self.v_star])
-        self._launch(pk.compute_ppe_system, n,
-                     [state_in.particle_x, self.v_star, state_out.particle_density, state_out.particle_free_surface,
-                      self.grad_p, model.wall_normal, *lists, p, dt, self.spec.numerics.density_relaxation, density_dt],
-                     [self.rhs, self.diag])
+        self._launch(
+            pk.compute_ppe_system,
+            n,
+            [
+                state_in.particle_x,
+                self.v_star,
+                state_out.particle_density,
+                state_out.particle_free_surface,
+                self.grad_p,
+                model.wall_normal,
+                *lists,
+                p,
+                dt,
+                self.spec.numerics.density_relaxation,
+                density_dt,
+            ],
+            [self.rhs, self.diag],
+        )
         self.operator.bind(state_in.particle_x, state_out.particle_free_surface, nb, p, n)
         if state_out.particle_pressure is not state_in.particle_pressure:
             wp.copy(state_out.particle_pressure, state_in.particle_pressure)
-        result: SolveResult = self.pressure_solver.solve(self.operator, self.rhs, self.diag, state_out.particle_pressure)
+        result: SolveResult = self.pressure_solver.solve(
+            self.operator, self.rhs, self.diag, state_out.particle_pressure
+        )
         if self.launched is not None:
             self.launched += self._solver_kernel_names()
-        self._launch(pk.apply_pressure_correction, n,
-                     [state_in.particle_x, self.v_star, self.renorm, state_out.particle_free_surface, model.wall_normal,
-                      *lists, p,
-                      state_out.particle_pressure, dt],
-                     [state_out.particle_v, self.grad_p])
-        self._launch(ik.integrate_positions, n,
-                     [state_in.particle_x, state_out.particle_v, model.wall_normal, model.wall_depth, *lists, p, dt],
-                     [state_out.particle_x, state_out.particle_v, self.counters])
+        self._launch(
+            pk.apply_pressure_correction,
+            n,
+            [
+                state_in.particle_x,
+                self.v_star,
+                self.renorm,
+                state_out.particle_free_surface,
+                model.wall_normal,
+                *lists,
+                p,
+                state_out.particle_pressure,
+                dt,
+            ],
+            [state_out.particle_v, self.grad_p],
+        )
+        self._launch(
+            ik.integrate_positions,
+            n,
+            [state_in.particle_x, state_out.particle_v, model.wall_normal, model.wall_depth, *lists, p, dt],
+            [state_out.particle_x, state_out.particle_v, self.counters],
+        )
         if self.shifting:
-            self._launch(sk.apply_shifting, n,
-                         [state_out.particle_v, self.color_grad, state_out.particle_free_surface, *lists, p,
-                          self.spec.numerics.shifting, max_speed, dt],
-                         [state_out.particle_x])
+            self._launch(
+                sk.apply_shifting,
+                n,
+                [
+                    state_out.particle_v,
+                    self.color_grad,
+                    state_out.particle_free_surface,
+                    *lists,
+                    p,
+                    self.spec.numerics.shifting,
+                    max_speed,
+                    dt,
+                ],
+                [state_out.particle_x],
+            )
         guard_hits = int(self.counters.numpy()[1])
         return StepInfo(dt, result.iterations, result.residual, result.converged, max_speed, guard_hits)
 
     def _solver_kernel_names(self) -> list[str]:
         if self.pressure_solver.name == "cg":
-            return ["apply_ppe_operator", "solve_residual", "solve_cg_precondition", "solve_cg_step",
-                    "solve_cg_direction", "array_inner"]
+            return [
+                "apply_ppe_operator",
+                "solve_residual",
+                "solve_cg_precondition",
+                "solve_cg_step",
+                "solve_cg_direction",
+                "array_inner",
+            ]
         return ["apply_ppe_operator", "solve_residual", "solve_jacobi_sweep", "array_inner"]
 
     def _nonfinite_message(self, state: State) -> str:

@@ -8,9 +8,10 @@ For every fluid particle i that is not on the free surface (Cummins & Rudman 199
 
 with the velocity divergence (div u*)_i = sum_j V (u*_j - u*_i).grad W_ij over fluid neighbours and a
 density-invariance share alpha that stops volume drift (two-sided where the support is full, i.e. no
-free-surface neighbour; compression only next to the surface, where the truncated support lowers rho).  dt_a >= dt is the adaptive step: a step
-shortened to land on a frame must not turn a fixed density error into a velocity ~ 1/dt.  Free-surface particles are Dirichlet rows
-p = 0 (identity rows, and left out of their neighbours' rows so the matrix stays symmetric).
+free-surface neighbour; compression only next to the surface, where the truncated support lowers rho).
+dt_a >= dt is the adaptive step: a step shortened to land on a frame must not turn a fixed density
+error into a velocity ~ 1/dt.  Free-surface particles are Dirichlet rows p = 0 (identity rows, and
+left out of their neighbours' rows so the matrix stays symmetric).
 
 Walls are a Neumann condition through mirrored ghost pressures: a wall neighbour w of i carries
 p_w = p_i + D_iw with D_iw = (rho0 / dt) (u*_i . n_w) (n_w . (x_w - x_i)) + G_t . (x_w - x_i): along

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import warp as wp
 
-wp.config.quiet = True
+wp.config.log_level = 30  # warnings and errors only (no per-module load lines)
 wp.init()
 
 REPO = Path(__file__).resolve().parents[1]

@@ -22,13 +22,23 @@ def density_errors(x: np.ndarray, rho: np.ndarray, fs: np.ndarray, support: floa
 
 
 CASES = {
-    "3d": ("droplet_on_plate.toml", ["fluid.0.velocity=[0.0, -0.5, 0.0]", "physics.viscosity=0.01",
-                                     "output.frames=8"]),
-    "2d": ("droplet_on_plate.toml", ["scene.dimension=2", "domain.lower=[-0.015, 0.0]", "domain.upper=[0.015, 0.008]",
-                                     "physics.gravity=[0.0, -9.81]", "fluid.0.center=[0.0, 0.0023]",
-                                     "fluid.0.velocity=[0.0, -0.5]", "physics.viscosity=0.01",
-                                     "solid.0.point=[0.0, 0.0]", "solid.0.normal=[0.0, 1.0]", "output.frames=8",
-                                     "numerics.particle_spacing=1.25e-4"]),
+    "3d": ("droplet_on_plate.toml", ["fluid.0.velocity=[0.0, -0.5, 0.0]", "physics.viscosity=0.01", "output.frames=8"]),
+    "2d": (
+        "droplet_on_plate.toml",
+        [
+            "scene.dimension=2",
+            "domain.lower=[-0.015, 0.0]",
+            "domain.upper=[0.015, 0.008]",
+            "physics.gravity=[0.0, -9.81]",
+            "fluid.0.center=[0.0, 0.0023]",
+            "fluid.0.velocity=[0.0, -0.5]",
+            "physics.viscosity=0.01",
+            "solid.0.point=[0.0, 0.0]",
+            "solid.0.normal=[0.0, 1.0]",
+            "output.frames=8",
+            "numerics.particle_spacing=1.25e-4",
+        ],
+    ),
 }
 
 

@@ -48,9 +48,14 @@ def test_hydrostatic_column(scene):
 
 
 def test_jacobi_and_cg_agree_and_cg_is_faster():
-    """Same state, cold start, both solvers to 1e-4 (float32 stalls near 1e-5): same pressure within 1% (L2), CG in fewer iterations."""
-    common = ["fluid.0.upper=[0.04, 0.05]", "numerics.pressure_tolerance=1e-4",
-              "numerics.pressure_max_iterations=50000", "physics.viscosity=0.001"]
+    """Same state, cold start, both solvers to 1e-4 (float32 Jacobi stalls near 1e-5): same pressure within 1%
+    (L2), and CG needs fewer iterations."""
+    common = [
+        "fluid.0.upper=[0.04, 0.05]",
+        "numerics.pressure_tolerance=1e-4",
+        "numerics.pressure_max_iterations=50000",
+        "physics.viscosity=0.001",
+    ]
     results = {}
     for solver in ("jacobi", "cg"):
         sim = Simulation(load_scene("hydrostatic_column_2d.toml", *common, f"numerics.pressure_solver={solver}"), "cpu")

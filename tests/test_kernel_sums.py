@@ -5,14 +5,20 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import warp as wp
-
 from dropsph_warp.kernels.sph_kernels import cubic_grad, cubic_norm, cubic_w
+
 from dropsph_warp.sampling import lattice_offsets
 
 
 @wp.kernel
-def _sums(offsets: wp.array(dtype=wp.vec3), h: float, norm: float, vol: float,
-          w_sum: wp.array(dtype=float), g_sum: wp.array(dtype=wp.vec3)):
+def _sums(
+    offsets: wp.array(dtype=wp.vec3),
+    h: float,
+    norm: float,
+    vol: float,
+    w_sum: wp.array(dtype=float),
+    g_sum: wp.array(dtype=wp.vec3),
+):
     k = wp.tid()
     r = offsets[k]
     d = wp.length(r)
@@ -26,8 +32,19 @@ def _lattice_sums(dimension, ratio, device):
     off = lattice_offsets(h, dx, dimension)
     w = wp.zeros(1, dtype=float, device=device)
     g = wp.zeros(1, dtype=wp.vec3, device=device)
-    wp.launch(_sums, dim=len(off), inputs=[wp.array(off.astype(np.float32), dtype=wp.vec3, device=device), h,
-                                           cubic_norm(h, dimension), dx**dimension, w, g], device=device)
+    wp.launch(
+        _sums,
+        dim=len(off),
+        inputs=[
+            wp.array(off.astype(np.float32), dtype=wp.vec3, device=device),
+            h,
+            cubic_norm(h, dimension),
+            dx**dimension,
+            w,
+            g,
+        ],
+        device=device,
+    )
     return float(w.numpy()[0]), g.numpy()[0], h
 
 

@@ -1,0 +1,1 @@
+"""Speed and accuracy studies (not part of the default tests)."""

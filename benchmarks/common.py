@@ -1,0 +1,52 @@
+"""Shared helpers of the benchmark scripts: device naming, tables, atomic JSON."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import tempfile
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def device_name(device: str) -> str:
+    """A human name of the Warp device: the GPU model (e.g. 'NVIDIA H100 80GB HBM3') or the CPU model."""
+    import warp as wp
+
+    d = wp.get_device(device)
+    if d.is_cuda:
+        return d.name
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=False).stdout
+        for line in out.splitlines():
+            if line.startswith("Model name:"):
+                return line.split(":", 1)[1].strip() + " (Warp CPU device, 1 thread)"
+    except OSError:
+        pass
+    return platform.processor() or "cpu"
+
+
+def markdown_table(rows: list[dict], columns: list[str]) -> str:
+    """Rows of dicts as a markdown table (floats to 4 significant digits)."""
+
+    def fmt(v):
+        if isinstance(v, float):
+            return f"{v:.4g}"
+        return str(v)
+
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(fmt(r.get(c, "")) for c in columns) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def write_json(path: Path, data) -> Path:
+    """Write JSON atomically (temporary file in the same folder, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(data, f, indent=2)
+    os.replace(tmp, path)
+    return path
