@@ -57,8 +57,21 @@ def main(argv=None) -> int:
     wp.init()
     devices = args.devices or (["cpu"] + (["cuda:0"] if wp.is_cuda_available() else []))
     rows = [bench(d, args.frames, args.overrides) for d in devices]
-    print(markdown_table(rows, ["device", "card", "particles", "steps", "wall_s", "steps_per_s",
-                                "particle_steps_per_s", "mean_ppe_iterations"]))
+    print(
+        markdown_table(
+            rows,
+            [
+                "device",
+                "card",
+                "particles",
+                "steps",
+                "wall_s",
+                "steps_per_s",
+                "particle_steps_per_s",
+                "mean_ppe_iterations",
+            ],
+        )
+    )
     write_json(RESULTS / f"default_scene_{args.tag}.json", {"scene": str(SCENE.name), "runs": rows})
     return 0
 

@@ -201,6 +201,7 @@ _PHYSICS = {
     "gravity": _Field(_Vec("the gravitational acceleration [m/s^2]")),
     "surface_tension": _Field(_Num("a number >= 0 of N/m", ge=0.0)),
     "wetting": _Field(_Str("one of", choices=("none", "contact_force"))),
+    "surface_tension_model": _Field(_Str("one of", choices=("akinci2013", "laplace_pressure"))),
 }
 _UNIT = "a number in (0, 1]"
 _NUMERICS = {
@@ -219,6 +220,7 @@ _NUMERICS = {
     "density_relaxation": _Field(_Num("a number in [0, 1]", ge=0.0, le=1.0)),
     "shifting": _Field(_Num("a number in [0, 20] (0 disables particle shifting)", ge=0.0, le=20.0)),
     "free_surface_threshold": _Field(_Num("a number in (0, 1) (exclusive)", gt=0.0, lt=1.0)),
+    "curvature_weight": _Field(_Num("a number in [0, 10] (weight of Akinci's curvature term)", ge=0.0, le=10.0)),
 }
 _OUTPUT = {
     "fps": _Field(_Num("a positive number of frames per second", gt=0.0)),

@@ -120,6 +120,13 @@ class Simulation:
         wp.copy(self._state.particle_pressure, wp.array(fields["p"], dtype=float, device=m.device))
         wp.copy(self._state.particle_free_surface, wp.array(fields["fs"], dtype=wp.int32, device=m.device))
 
+    def set_velocities(self, velocities: np.ndarray) -> None:
+        """Replace the fluid velocities [m/s], shape (fluid_count, 3) (e.g. an initial velocity field)."""
+        v = np.asarray(velocities, dtype=np.float32)
+        if v.shape != (self.model.fluid_count, 3) or not np.isfinite(v).all():
+            raise ValueError(f"velocities must be finite with shape ({self.model.fluid_count}, 3), got {v.shape}")
+        self._state.particle_v.assign(v)
+
     # -- reading back ---------------------------------------------------------------------------
     @property
     def fluid_count(self) -> int:

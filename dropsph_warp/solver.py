@@ -181,6 +181,7 @@ class Solver:
                 state_out.particle_density,
                 state_out.particle_free_surface,
                 self.grad_p,
+                *self._surface_pressure(ctx),
                 model.wall_normal,
                 *lists,
                 p,
@@ -238,6 +239,13 @@ class Solver:
             )
         guard_hits = int(self.counters.numpy()[1])
         return StepInfo(dt, result.iterations, result.residual, result.converged, max_speed, guard_hits)
+
+    def _surface_pressure(self, ctx: StepContext):
+        """(Dirichlet values, flag) for the free-surface rows: a term's Laplace pressure, or none (p = 0)."""
+        values = ctx.buffers.get("surface_pressure")
+        if values is None:
+            return self.rhs, 0  # any float array of the right device; not read when the flag is 0
+        return values, 1
 
     def _solver_kernel_names(self) -> list[str]:
         if self.pressure_solver.name == "cg":

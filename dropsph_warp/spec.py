@@ -64,7 +64,9 @@ class PhysicsSpec:
 
     density: rest density rho0 [kg/m^3]; viscosity: dynamic viscosity mu [Pa s]; gravity [m/s^2];
     surface_tension: sigma [N/m] (0 switches surface tension off); wetting: ``"none"`` or
-    ``"contact_force"`` (Breinlinger 2013 triple-line force using each solid's contact_angle).
+    ``"contact_force"`` (Breinlinger 2013 triple-line force using each solid's contact_angle);
+    surface_tension_model: ``"akinci2013"`` (cohesion + curvature body forces scaled by K) or
+    ``"laplace_pressure"`` (p = sigma kappa as the free-surface boundary value of the PPE).
     """
 
     density: float = 1000.0
@@ -72,6 +74,7 @@ class PhysicsSpec:
     gravity: Vec3 = (0.0, -9.81, 0.0)
     surface_tension: float = 0.0
     wetting: str = "none"
+    surface_tension_model: str = "akinci2013"
 
 
 @dataclass(frozen=True)
@@ -88,6 +91,7 @@ class NumericsSpec:
     free_surface_threshold: position divergence below which a particle is free surface, as a
     fraction of the dimension [-]; None picks 0.8 in 2D and 0.87 in 3D (wall particles count as
     neighbours, so a liquid corner against a wall has div r ~ 0.75 d and must still be flagged).
+    curvature_weight: weight w of Akinci's curvature term relative to cohesion (1 = as published) [-].
     """
 
     particle_spacing: float
@@ -105,6 +109,8 @@ class NumericsSpec:
     density_relaxation: float = 0.05
     shifting: float = 2.0
     free_surface_threshold: float | None = None
+    curvature_weight: float = 1.0
+    zero_virial_cohesion: bool = True
 
 
 @dataclass(frozen=True)

@@ -10,8 +10,9 @@ with the velocity divergence (div u*)_i = sum_j V (u*_j - u*_i).grad W_ij over f
 density-invariance share alpha that stops volume drift (two-sided where the support is full, i.e. no
 free-surface neighbour; compression only next to the surface, where the truncated support lowers rho).
 dt_a >= dt is the adaptive step: a step shortened to land on a frame must not turn a fixed density
-error into a velocity ~ 1/dt.  Free-surface particles are Dirichlet rows p = 0 (identity rows, and
-left out of their neighbours' rows so the matrix stays symmetric).
+error into a velocity ~ 1/dt.  Free-surface particles are Dirichlet rows p = p_D (identity rows, and
+left out of their neighbours' rows, their a_ij p_D moved to b, so the matrix stays symmetric); p_D = 0,
+or sigma kappa_i when surface tension is a Laplace-pressure boundary condition.
 
 Walls are a Neumann condition through mirrored ghost pressures: a wall neighbour w of i carries
 p_w = p_i + D_iw with D_iw = (rho0 / dt) (u*_i . n_w) (n_w . (x_w - x_i)) + G_t . (x_w - x_i): along
@@ -63,6 +64,8 @@ def compute_ppe_system(
     particle_density: wp.array(dtype=float),
     particle_free_surface: wp.array(dtype=wp.int32),
     particle_pressure_grad_prev: wp.array(dtype=wp.vec3),
+    surface_pressure: wp.array(dtype=float),
+    has_surface_pressure: int,
     wall_normal: wp.array(dtype=wp.vec3),
     neighbor_start: wp.array(dtype=wp.int32),
     neighbor_count: wp.array(dtype=wp.int32),
@@ -77,7 +80,10 @@ def compute_ppe_system(
 ):
     i = wp.tid()
     if particle_free_surface[i] != 0:
-        ppe_rhs[i] = 0.0
+        p_dirichlet = float(0.0)
+        if has_surface_pressure != 0:
+            p_dirichlet = surface_pressure[i]
+        ppe_rhs[i] = p_dirichlet
         ppe_diag[i] = 1.0
         return
     xi = particle_x[i]
@@ -92,6 +98,7 @@ def compute_ppe_system(
     wall = float(0.0)
     moment = wp.vec3(0.0)
     near_surface = int(0)
+    dirichlet = float(0.0)
     start = neighbor_start[i]
     for k in range(start, start + neighbor_count[i]):
         j = neighbor_index[k]
@@ -104,13 +111,18 @@ def compute_ppe_system(
             div += vol * wp.dot(particle_v_star[j] - ui, cubic_grad(rij, r, h, norm))
             diag += a
             near_surface = wp.max(near_surface, particle_free_surface[j])
+            if has_surface_pressure != 0:
+                if particle_free_surface[j] != 0:
+                    dirichlet += a * surface_pressure[j]
         else:
             wall += a * wall_ghost_offset(xi, ui, grad_prev, xj, wall_normal[j - params.fluid_count], rho0, dt, True)
     compression = particle_density[i] / rho0 - 1.0
     if near_surface != 0:
         compression = wp.max(compression, 0.0)
     truncation = wp.dot(moment, grad_prev)
-    ppe_rhs[i] = -rho0 * div / dt + density_relaxation * rho0 * compression / (dt * density_dt) + wall - truncation
+    ppe_rhs[i] = (
+        -rho0 * div / dt + density_relaxation * rho0 * compression / (dt * density_dt) + wall - truncation + dirichlet
+    )
     ppe_diag[i] = wp.max(diag, 1.0e-30)
 
 
@@ -164,7 +176,7 @@ def solve_jacobi_sweep(
 ):
     i = wp.tid()
     if particle_free_surface[i] != 0:
-        pressure_out[i] = 0.0
+        pressure_out[i] = ppe_rhs[i]  # the Dirichlet value (0, or the Laplace pressure)
         return
     xi = particle_x[i]
     off = float(0.0)

@@ -1,9 +1,10 @@
 """Non-pressure force terms. Each is built only when the scene needs it (see :func:`active_terms`)."""
 
 from .base import StepContext, Term
+from .surface_tension import SurfaceTensionAkinci2013, SurfaceTensionLaplacePressure
 from .viscosity import ViscosityMorris1997
 
-TERM_TYPES: tuple[type[Term], ...] = (ViscosityMorris1997,)
+TERM_TYPES: tuple[type[Term], ...] = (ViscosityMorris1997, SurfaceTensionAkinci2013, SurfaceTensionLaplacePressure)
 
 
 def active_terms(spec) -> list[type[Term]]:
@@ -11,4 +12,12 @@ def active_terms(spec) -> list[type[Term]]:
     return [t for t in TERM_TYPES if t.enabled(spec)]
 
 
-__all__ = ["StepContext", "Term", "TERM_TYPES", "active_terms", "ViscosityMorris1997"]
+__all__ = [
+    "StepContext",
+    "Term",
+    "TERM_TYPES",
+    "active_terms",
+    "ViscosityMorris1997",
+    "SurfaceTensionAkinci2013",
+    "SurfaceTensionLaplacePressure",
+]

@@ -1,0 +1,196 @@
+"""Surface tension of Akinci, Akinci & Teschner 2013 (ACM TOG 32(6)): cohesion + curvature.
+
+  n_i = -h sum_j (m_j / rho_j) grad_i W_ij                       (outward, fluid neighbours only)
+  a_i = -gamma sum_j K_ij [ m_j C~(r_ij) r_ij / |r_ij|  +  w (n_i - n_j) ],   K_ij = 2 rho0 / (rho_i + rho_j)
+
+with C~ = C, Akinci's cohesion kernel, and w the weight of the curvature term (1 = Akinci 2013).
+Pairwise cohesion has a bulk virial: an incompressible solver answers it with a uniform internal
+pressure P_int inside the liquid (the van der Waals a n^2 term) on top of the Laplace pressure, so the
+mechanical pressure of the liquid is p - P_vir (see dropsph_warp.surface_tension_scale).
+
+with gamma = K sigma: K is computed at start-up (dropsph_warp.surface_tension_scale) so that sigma is
+the physical surface tension [N/m].  Wall particles take part in cohesion with a per-solid weight
+s_w (the pairwise wetting condition cos(theta) = 2 s_w - 1, i.e. s_w = (1 + cos theta_eq) / 2) when the
+scene's wetting model asks for it; s_w = 0 makes a solid invisible to cohesion.
+
+Cohesion kernel C (support h), 3D: 32 / (pi h^9) * { (h-r)^3 r^3 for h/2 < r <= h;
+2 (h-r)^3 r^3 - h^6/64 for 0 < r <= h/2 }.  2D: the same shape with 12.8339 / h^8, chosen so that the
+planar integral of C equals the volume integral of the 3D kernel (0.23512).
+"""
+
+import warp as wp
+
+from .params import SphParams
+from .sph_kernels import cubic_grad, cubic_w
+
+wp.set_module_options({"enable_backward": False})
+
+COHESION_NORM_2D = 12.83392970131775
+
+
+@wp.func
+def cohesion_c(r: float, h: float, norm: float):
+    if r > h or r <= 0.0:
+        return 0.0
+    t = (h - r) * (h - r) * (h - r) * r * r * r
+    if r > 0.5 * h:
+        return norm * t
+    h3 = h * h * h
+    return norm * (2.0 * t - h3 * h3 / 64.0)
+
+
+@wp.struct
+class CohesionParams:
+    gamma: float  # K sigma
+    cohesion_norm: float  # normalisation of C for h and the dimension
+    curvature_weight: float  # w: weight of the curvature term (1 = Akinci 2013)
+    repulsion: float  # lambda: weight of the repulsive core W(r, h_r) that zeroes the lattice virial
+    repulsion_support: float  # h_r [m]
+    repulsion_norm: float  # cubic-spline normalisation for h_r
+
+
+@wp.func
+def cohesion_pair(r: float, h: float, cp: CohesionParams):
+    return cohesion_c(r, h, cp.cohesion_norm) - cp.repulsion * cubic_w(r, cp.repulsion_support, cp.repulsion_norm)
+
+
+@wp.kernel
+def compute_normals(
+    particle_x: wp.array(dtype=wp.vec3),
+    particle_density: wp.array(dtype=float),
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    params: SphParams,
+    # outputs
+    particle_normal: wp.array(dtype=wp.vec3),
+):
+    i = wp.tid()
+    xi = particle_x[i]
+    n = wp.vec3(0.0)
+    start = neighbor_start[i]
+    for k in range(start, start + neighbor_count[i]):
+        j = neighbor_index[k]
+        if j < params.fluid_count:
+            rij = xi - particle_x[j]
+            r = wp.length(rij)
+            n -= (params.mass / particle_density[j]) * cubic_grad(rij, r, params.support, params.kernel_norm)
+    particle_normal[i] = params.support * n
+
+
+@wp.kernel
+def eval_surface_tension_akinci(
+    particle_x: wp.array(dtype=wp.vec3),
+    particle_density: wp.array(dtype=float),
+    particle_normal: wp.array(dtype=wp.vec3),
+    wall_solid: wp.array(dtype=wp.int32),
+    solid_cohesion_weight: wp.array(dtype=float),
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    params: SphParams,
+    cp: CohesionParams,
+    # outputs
+    particle_acc: wp.array(dtype=wp.vec3),
+):
+    i = wp.tid()
+    xi = particle_x[i]
+    rho_i = particle_density[i]
+    ni = particle_normal[i]
+    rho0 = params.rest_density
+    h = params.support
+    acc = wp.vec3(0.0)
+    start = neighbor_start[i]
+    for k in range(start, start + neighbor_count[i]):
+        j = neighbor_index[k]
+        rij = xi - particle_x[j]
+        r = wp.length(rij)
+        if r > 1.0e-9 * h:
+            dir = rij / r
+            if j < params.fluid_count:
+                k_ij = 2.0 * rho0 / (rho_i + particle_density[j])
+                acc -= k_ij * (
+                    params.mass * cohesion_pair(r, h, cp) * dir + cp.curvature_weight * (ni - particle_normal[j])
+                )
+            else:
+                s_w = solid_cohesion_weight[wall_solid[j - params.fluid_count]]
+                if s_w > 0.0:
+                    k_iw = 2.0 * rho0 / (rho_i + rho0)
+                    acc -= s_w * k_iw * params.mass * cohesion_pair(r, h, cp) * dir
+    particle_acc[i] = particle_acc[i] + cp.gamma * acc
+
+
+@wp.kernel
+def compute_surface_curvature(
+    particle_x: wp.array(dtype=wp.vec3),
+    particle_normal: wp.array(dtype=wp.vec3),
+    particle_free_surface: wp.array(dtype=wp.int32),
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    params: SphParams,
+    normal_threshold: float,
+    sigma: float,
+    # outputs
+    surface_pressure: wp.array(dtype=float),
+):
+    # kappa_i = div n_hat = (d - 1) sum_j V (n_hat_j - n_hat_i).grad W_ij / sum_j V (x_j - x_i).grad W_ij over
+    # the neighbours of the surface layer (|n| above the threshold): n_hat varies only along the surface, and
+    # the denominator, the position divergence of that same layer (d - 1 on a smooth surface), normalises it.
+    i = wp.tid()
+    p_laplace = float(0.0)
+    ni = particle_normal[i]
+    li = wp.length(ni)
+    if particle_free_surface[i] != 0 and li > normal_threshold:
+        nhat_i = ni / li
+        xi = particle_x[i]
+        div_n = float(0.0)
+        div_x = float(0.0)
+        start = neighbor_start[i]
+        for k in range(start, start + neighbor_count[i]):
+            j = neighbor_index[k]
+            if j < params.fluid_count:
+                nj = particle_normal[j]
+                lj = wp.length(nj)
+                if lj > normal_threshold:
+                    rij = xi - particle_x[j]
+                    r = wp.length(rij)
+                    gw = params.volume * cubic_grad(rij, r, params.support, params.kernel_norm)
+                    div_n += wp.dot(nj / lj - nhat_i, gw)
+                    div_x -= wp.dot(rij, gw)
+        if div_x > 0.1:
+            p_laplace = sigma * float(params.dimension - 1) * div_n / div_x
+    surface_pressure[i] = p_laplace
+
+
+@wp.kernel
+def smooth_surface_pressure(
+    particle_x: wp.array(dtype=wp.vec3),
+    particle_free_surface: wp.array(dtype=wp.int32),
+    surface_pressure_in: wp.array(dtype=float),
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    params: SphParams,
+    # outputs
+    surface_pressure_out: wp.array(dtype=float),
+):
+    # Kernel average over the surface layer: a lattice surface is a staircase whose per-particle curvature
+    # is zero on facets and large at steps; the Laplace pressure needs the curvature of the smooth surface.
+    i = wp.tid()
+    if particle_free_surface[i] == 0:
+        surface_pressure_out[i] = 0.0
+        return
+    xi = particle_x[i]
+    w0 = cubic_w(0.0, params.support, params.kernel_norm)
+    num = w0 * surface_pressure_in[i]
+    den = w0
+    start = neighbor_start[i]
+    for k in range(start, start + neighbor_count[i]):
+        j = neighbor_index[k]
+        if j < params.fluid_count:
+            if particle_free_surface[j] != 0:
+                w = cubic_w(wp.length(xi - particle_x[j]), params.support, params.kernel_norm)
+                num += w * surface_pressure_in[j]
+                den += w
+    surface_pressure_out[i] = num / den
