@@ -2,11 +2,12 @@
 
 Plane boundary particles sit at half-integer tangential offsets from the plane's point, so a fluid box
 whose corner is that point continues the same lattice into the wall (no density bump at the wall).
+Spheres are sampled cell-centred too (``c + (i + 1/2) dx``, keeping |x - c| < R), so a drop whose
+centre is R above a plane rests on it with its lowest row dx/2 above the surface, like the wall rows.
 
 Fluid boxes are filled cell-centred (``lower + (i + 1/2) dx``) so a box wall sits dx/2 from the first
 row, as do the boundary particles of solids: boundary particle layer k lies (k + 1/2) dx behind the
-solid surface.  Spheres are sampled on the lattice centred on the sphere, keeping |x - c| < R.
-"""
+solid surface.  """
 
 from __future__ import annotations
 
@@ -47,8 +48,11 @@ def sample_fluid_body(body: FluidBodySpec, spacing: float, dimension: int) -> np
     dims = _axis_counts(dimension)
     if body.shape == "sphere":
         c = np.asarray(body.center, dtype=np.float64)
-        offsets = lattice_offsets(body.radius, spacing, dimension)
-        return c[None, :] + offsets
+        n = int(math.ceil(body.radius / spacing)) + 1
+        rng = (np.arange(-n, n) + 0.5) * spacing
+        zs = rng if dimension == 3 else np.zeros(1)
+        off = np.stack(np.meshgrid(rng, rng, zs, indexing="ij"), axis=-1).reshape(-1, 3)
+        return c[None, :] + off[np.linalg.norm(off, axis=1) < body.radius]
     if body.shape == "box":
         lo = np.asarray(body.lower, dtype=np.float64)
         hi = np.asarray(body.upper, dtype=np.float64)

@@ -106,7 +106,7 @@ class NumericsSpec:
     capillary_number: float = 0.5
     dt_max: float = 1.0e-3
     dt_min: float = 1.0e-8
-    density_relaxation: float = 0.05
+    density_relaxation: float = 0.1
     shifting: float = 2.0
     free_surface_threshold: float | None = None
     curvature_weight: float = 1.0

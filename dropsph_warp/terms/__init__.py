@@ -3,8 +3,14 @@
 from .base import StepContext, Term
 from .surface_tension import SurfaceTensionAkinci2013, SurfaceTensionLaplacePressure
 from .viscosity import ViscosityMorris1997
+from .wetting import ContactForceBreinlinger2013
 
-TERM_TYPES: tuple[type[Term], ...] = (ViscosityMorris1997, SurfaceTensionAkinci2013, SurfaceTensionLaplacePressure)
+TERM_TYPES: tuple[type[Term], ...] = (
+    ViscosityMorris1997,
+    SurfaceTensionAkinci2013,
+    SurfaceTensionLaplacePressure,
+    ContactForceBreinlinger2013,
+)
 
 
 def active_terms(spec) -> list[type[Term]]:

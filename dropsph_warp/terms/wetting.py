@@ -1,0 +1,65 @@
+"""Wetting: Breinlinger et al. 2013 contact force at the triple line, with Brackbill wall-adhesion normals."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+
+from ..kernels import wetting as wk
+from .base import StepContext, Term
+
+
+def solid_cosines(spec) -> np.ndarray:
+    """cos(theta_eq) of each solid (per-solid contact angle), at least one entry."""
+    return np.asarray([math.cos(math.radians(s.contact_angle)) for s in spec.solids] or [0.0], dtype=np.float32)
+
+
+class ContactForceBreinlinger2013(Term):
+    """F = sigma (cos theta_eq - cos theta_dyn) per unit line length at contact-line particles, along the wall
+    tangent out of the drop; their normals are set to the theta_eq one. On with physics.wetting =
+    "contact_force", sigma > 0 and at least one solid."""
+
+    name = "contact_force_breinlinger2013"
+    citation = "Breinlinger, Polfer, Hashibon & Kraft 2013, J. Comput. Phys. 243:14 (seed eq. 6); Brackbill 1992"
+    kernel_names = ("find_contact_line", "apply_contact_angle_normals", "eval_contact_force_breinlinger")
+
+    @classmethod
+    def enabled(cls, spec) -> bool:
+        return spec.physics.wetting == "contact_force" and spec.physics.surface_tension > 0.0 and bool(spec.solids)
+
+    def __init__(self, model):
+        super().__init__(model)
+        self.cosines = wp.array(solid_cosines(model.spec), dtype=float, device=model.device)
+        self.contact_wall = None
+
+    def _ensure(self, n: int) -> None:
+        if self.contact_wall is None or self.contact_wall.shape[0] != n:
+            d = self.model.device
+            self.contact_wall = wp.zeros(n, dtype=wp.int32, device=d)
+            self.contact_tangent = wp.zeros(n, dtype=wp.vec3, device=d)
+            self.contact_cos = wp.zeros(n, dtype=float, device=d)
+
+    def prepare(self, ctx: StepContext) -> None:
+        m = self.model
+        n = m.fluid_count
+        self._ensure(n)
+        nb = ctx.neighbors
+        lists = [nb.start, nb.count, nb.index]
+        normals = ctx.buffers["normal"]
+        ctx.launch(wk.find_contact_line, n,
+                   [ctx.state.particle_x, normals, m.wall_normal, m.wall_depth, *lists, m.params],
+                   [self.contact_wall, self.contact_tangent, ctx.buffers["free_surface"]])
+        ctx.launch(wk.apply_contact_angle_normals, n,
+                   [self.contact_wall, self.contact_tangent, m.wall_normal, m.wall_solid, self.cosines],
+                   [normals])
+
+    def apply(self, ctx: StepContext) -> None:
+        m = self.model
+        nb = ctx.neighbors
+        ctx.launch(wk.eval_contact_force_breinlinger, m.fluid_count,
+                   [ctx.state.particle_x, ctx.buffers["free_surface"], self.contact_wall, self.contact_tangent,
+                    m.wall_normal, m.wall_depth, m.wall_solid, self.cosines, nb.start, nb.count, nb.index, m.params,
+                    m.spec.physics.surface_tension],
+                   [ctx.particle_acc, self.contact_cos])

@@ -1,0 +1,157 @@
+"""Wetting at the triple line.
+
+- Contact-line particles: fluid particles less than one spacing above the surface of a neighbouring
+  first-layer boundary particle whose liquid normal has a tangential part |n_t| > 0.15 (the edge of
+  the wetted patch: under the drop n points into the wall) (``find_contact_line``).  They are made
+  free-surface (Dirichlet) particles: walls count in the position divergence, so a particle in the
+  liquid wedge at the wall often misses the divergence test although it is on the free surface.
+- Their outward normal is set to the equilibrium one, n = n_w cos(theta_eq) + t sin(theta_eq)
+  (Brackbill et al. 1992 wall adhesion), so the curvature that the Laplace-pressure boundary condition
+  sees meets the wall at theta_eq; t is the wall tangent pointing out of the liquid.
+- The contact force of Breinlinger et al. 2013 (the seed's eq. 6), F = sigma (cos theta_eq - cos
+  theta_dyn) per unit contact-line length along t, with theta_dyn from a least-squares line s(z) through
+  the free-surface particles within three spacings of the wall near the contact-line particle, and one
+  contact-line particle per spacing of line (force x dx in 3D, per unit depth in 2D).
+- Akinci 2013 adhesion (optional, per solid beta): a_i = -beta sum_k Psi_k A(r_ik) r_hat_ik.
+"""
+
+import warp as wp
+
+from .params import SphParams
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.kernel
+def find_contact_line(
+    particle_x: wp.array(dtype=wp.vec3),
+    particle_normal: wp.array(dtype=wp.vec3),
+    wall_normal: wp.array(dtype=wp.vec3),
+    wall_depth: wp.array(dtype=float),
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    params: SphParams,
+    # outputs
+    contact_wall: wp.array(dtype=wp.int32),
+    contact_tangent: wp.array(dtype=wp.vec3),
+    particle_free_surface: wp.array(dtype=wp.int32),
+):
+    # contact_wall[i] = boundary index of the nearest first-layer wall particle (-1: not on the contact line)
+    i = wp.tid()
+    contact_wall[i] = -1
+    xi = particle_x[i]
+    dx = params.spacing
+    best = int(-1)
+    best_d = float(1.0e30)
+    start = neighbor_start[i]
+    for k in range(start, start + neighbor_count[i]):
+        j = neighbor_index[k]
+        if j >= params.fluid_count:
+            w = j - params.fluid_count
+            if wall_depth[w] < dx:
+                d = wp.length(xi - particle_x[j])
+                if d < best_d:
+                    best_d = d
+                    best = w
+    if best < 0:
+        return
+    nw = wall_normal[best]
+    height = wp.dot(xi - particle_x[best + params.fluid_count], nw) - wall_depth[best]
+    if height > dx:
+        return
+    n = particle_normal[i]
+    t = n - wp.dot(n, nw) * nw
+    tl = wp.length(t)
+    if tl < 0.15:
+        return
+    contact_wall[i] = best
+    contact_tangent[i] = t / tl
+    particle_free_surface[i] = 1
+
+
+@wp.kernel
+def apply_contact_angle_normals(
+    contact_wall: wp.array(dtype=wp.int32),
+    contact_tangent: wp.array(dtype=wp.vec3),
+    wall_normal: wp.array(dtype=wp.vec3),
+    wall_solid: wp.array(dtype=wp.int32),
+    solid_cos: wp.array(dtype=float),
+    # outputs
+    particle_normal: wp.array(dtype=wp.vec3),
+):
+    i = wp.tid()
+    w = contact_wall[i]
+    if w < 0:
+        return
+    c = solid_cos[wall_solid[w]]
+    s = wp.sqrt(wp.max(1.0 - c * c, 0.0))
+    magnitude = wp.length(particle_normal[i])
+    particle_normal[i] = magnitude * (c * wall_normal[w] + s * contact_tangent[i])
+
+
+@wp.kernel
+def eval_contact_force_breinlinger(
+    particle_x: wp.array(dtype=wp.vec3),
+    particle_free_surface: wp.array(dtype=wp.int32),
+    contact_wall: wp.array(dtype=wp.int32),
+    contact_tangent: wp.array(dtype=wp.vec3),
+    wall_normal: wp.array(dtype=wp.vec3),
+    wall_depth: wp.array(dtype=float),
+    wall_solid: wp.array(dtype=wp.int32),
+    solid_cos: wp.array(dtype=float),
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    params: SphParams,
+    sigma: float,
+    # outputs
+    particle_acc: wp.array(dtype=wp.vec3),
+    particle_contact_cos: wp.array(dtype=float),
+):
+    i = wp.tid()
+    w = contact_wall[i]
+    particle_contact_cos[i] = 2.0  # > 1 marks "not on the contact line"
+    if w < 0:
+        return
+    xi = particle_x[i]
+    nw = wall_normal[w]
+    t = contact_tangent[i]
+    dx = params.spacing
+    base = particle_x[w + params.fluid_count] + wall_depth[w] * nw  # a point on the wall surface
+    # least-squares line s = a + b z through nearby free-surface particles (s along t, z above the wall)
+    sw = float(0.0)
+    sz = float(0.0)
+    ss = float(0.0)
+    szz = float(0.0)
+    szs = float(0.0)
+    start = neighbor_start[i]
+    for k in range(start - 1, start + neighbor_count[i]):
+        j = i
+        if k >= start:
+            j = neighbor_index[k]
+        if j < params.fluid_count:
+            if particle_free_surface[j] != 0:
+                d = particle_x[j] - xi
+                z = wp.dot(particle_x[j] - base, nw)
+                lateral = d - wp.dot(d, nw) * nw - wp.dot(d, t) * t
+                if z < 3.0 * dx and wp.length(lateral) < 1.5 * dx:
+                    s = wp.dot(d, t)
+                    sw += 1.0
+                    sz += z
+                    ss += s
+                    szz += z * z
+                    szs += z * s
+    if sw < 3.0:
+        return
+    var_z = szz - sz * sz / sw
+    if var_z < 0.25 * dx * dx:
+        return
+    b = (szs - sz * ss / sw) / var_z
+    cos_dyn = -b / wp.sqrt(1.0 + b * b)
+    particle_contact_cos[i] = cos_dyn
+    line = float(1.0)
+    if params.dimension == 3:
+        line = dx
+    force = sigma * (solid_cos[wall_solid[w]] - cos_dyn) * line
+    particle_acc[i] = particle_acc[i] + (force / params.mass) * t
