@@ -103,7 +103,7 @@ class NumericsSpec:
     cfl: float = 0.25
     viscous_number: float = 0.125
     force_number: float = 0.25
-    capillary_number: float = 0.5
+    capillary_number: float = 0.25
     dt_max: float = 1.0e-3
     dt_min: float = 1.0e-8
     density_relaxation: float = 0.1
