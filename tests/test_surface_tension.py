@@ -63,7 +63,8 @@ def test_square_relaxes_to_circle_2d():
     r = np.linalg.norm(x[fs] - x.mean(axis=0), axis=1) + 0.5 * dx  # particle centres sit dx/2 inside
     r_eq = 0.008 / math.sqrt(math.pi)
     print(
-        f"square -> circle: mean r = {r.mean() * 1e3:.3f} mm (L/sqrt(pi) = {r_eq * 1e3:.3f}), std/R = {r.std() / r_eq:.4f}"
+        f"square -> circle: mean r = {r.mean() * 1e3:.3f} mm (L/sqrt(pi) = {r_eq * 1e3:.3f}), "
+        f"std/R = {r.std() / r_eq:.4f}"
     )
     assert r.mean() == pytest.approx(r_eq, rel=0.03)
     assert r.std() / r_eq < 0.03
