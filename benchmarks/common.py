@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import json
-import os
 import platform
 import subprocess
-import tempfile
 from pathlib import Path
+
+from dropsph_warp.io.atomic import atomic_open
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -44,9 +44,6 @@ def markdown_table(rows: list[dict], columns: list[str]) -> str:
 
 def write_json(path: Path, data) -> Path:
     """Write JSON atomically (temporary file in the same folder, then rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
+    with atomic_open(path, "w") as f:
         json.dump(data, f, indent=2)
-    os.replace(tmp, path)
     return path

@@ -20,6 +20,24 @@ class PlanStage:
     reason: str
 
 
+SOLVER_KERNELS = {
+    "cg": (
+        "apply_ppe_operator",
+        "solve_residual",
+        "solve_cg_precondition",
+        "solve_cg_step",
+        "solve_cg_direction",
+        "array_inner",
+    ),
+    "jacobi": ("apply_ppe_operator", "solve_residual", "solve_jacobi_sweep", "array_inner"),
+}
+
+
+def solver_kernels(name: str) -> tuple[str, ...]:
+    """The kernels a PPE solve with the named solver launches."""
+    return SOLVER_KERNELS[name]
+
+
 def step_plan(spec: SceneSpec) -> list[PlanStage]:
     """The stages of one step of ``spec``, in launch order."""
     from .terms import active_terms
@@ -38,17 +56,7 @@ def step_plan(spec: SceneSpec) -> list[PlanStage]:
     stages.append(PlanStage("time_step", ("compute_step_maxima",), "adaptive dt, NaN guard"))
     stages.append(PlanStage("predict", ("integrate_velocity",), "u* = u + dt a"))
     stages.append(PlanStage("ppe_system", ("compute_ppe_system",), "source, diagonal, wall ghosts"))
-    if spec.numerics.pressure_solver == "cg":
-        solve = (
-            "apply_ppe_operator",
-            "solve_residual",
-            "solve_cg_precondition",
-            "solve_cg_step",
-            "solve_cg_direction",
-            "array_inner",
-        )
-    else:
-        solve = ("apply_ppe_operator", "solve_residual", "solve_jacobi_sweep", "array_inner")
+    solve = solver_kernels(spec.numerics.pressure_solver)
     stages.append(
         PlanStage(
             f"ppe_solve_{spec.numerics.pressure_solver}",

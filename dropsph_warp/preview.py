@@ -8,11 +8,12 @@ the global backend of an interactive session that imported pyplot already.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .io.atomic import atomic_open
 
 __all__ = ["render_preview"]
 
@@ -210,18 +211,6 @@ def render_preview(
         cb.set_label({"pressure": "pressure [Pa]", "speed": "speed [m/s]"}[key], fontsize=8)
         cb.ax.tick_params(labelsize=7)
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=dpi)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    with atomic_open(path, "wb", suffix=".png") as fh:
+        fig.savefig(fh, format="png", dpi=dpi)
     return path

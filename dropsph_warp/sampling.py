@@ -7,7 +7,7 @@ centre is R above a plane rests on it with its lowest row dx/2 above the surface
 
 Fluid boxes are filled cell-centred (``lower + (i + 1/2) dx``) so a box wall sits dx/2 from the first
 row, as do the boundary particles of solids: boundary particle layer k lies (k + 1/2) dx behind the
-solid surface.  """
+solid surface."""
 
 from __future__ import annotations
 
@@ -43,6 +43,20 @@ def lattice_offsets(radius: float, spacing: float, dimension: int) -> np.ndarray
     return grid[np.linalg.norm(grid, axis=1) < radius]
 
 
+def box_lattice(lower, upper, spacing: float, dims: int) -> np.ndarray:
+    """Cell-centred lattice points lower + (i + 1/2) dx filling a box, (N,3) [m]; z = 0 when dims = 2."""
+    lo = np.asarray(lower, dtype=np.float64)
+    hi = np.asarray(upper, dtype=np.float64)
+    axes = []
+    for a in range(3):
+        if a < dims:
+            count = max(int(round((hi[a] - lo[a]) / spacing)), 1)
+            axes.append(lo[a] + (np.arange(count) + 0.5) * spacing)
+        else:
+            axes.append(np.zeros(1))
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
 def sample_fluid_body(body: FluidBodySpec, spacing: float, dimension: int) -> np.ndarray:
     """Particle positions [m] (N,3) of one fluid body."""
     dims = _axis_counts(dimension)
@@ -54,16 +68,7 @@ def sample_fluid_body(body: FluidBodySpec, spacing: float, dimension: int) -> np
         off = np.stack(np.meshgrid(rng, rng, zs, indexing="ij"), axis=-1).reshape(-1, 3)
         return c[None, :] + off[np.linalg.norm(off, axis=1) < body.radius]
     if body.shape == "box":
-        lo = np.asarray(body.lower, dtype=np.float64)
-        hi = np.asarray(body.upper, dtype=np.float64)
-        axes = []
-        for a in range(3):
-            if a < dims:
-                count = max(int(round((hi[a] - lo[a]) / spacing)), 1)
-                axes.append(lo[a] + (np.arange(count) + 0.5) * spacing)
-            else:
-                axes.append(np.zeros(1))
-        return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        return box_lattice(body.lower, body.upper, spacing, dims)
     raise ValueError(f"unknown fluid shape {body.shape!r}")
 
 
@@ -106,14 +111,7 @@ def _sample_box(solid: SolidSpec, spacing: float, layers: int, dimension: int):
     dims = _axis_counts(dimension)
     lo = np.asarray(solid.lower, dtype=np.float64)
     hi = np.asarray(solid.upper, dtype=np.float64)
-    axes = []
-    for a in range(3):
-        if a < dims:
-            count = max(int(round((hi[a] - lo[a]) / spacing)), 1)
-            axes.append(lo[a] + (np.arange(count) + 0.5) * spacing)
-        else:
-            axes.append(np.zeros(1))
-    pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    pts = box_lattice(lo, hi, spacing, dims)
     # distance to each face from inside: columns (x-, x+, y-, y+, z-, z+)
     dist = np.concatenate([pts[:, :dims] - lo[:dims], hi[:dims] - pts[:, :dims]], axis=1)
     nearest = np.argmin(dist, axis=1)

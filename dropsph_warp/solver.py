@@ -248,16 +248,9 @@ class Solver:
         return values, 1
 
     def _solver_kernel_names(self) -> list[str]:
-        if self.pressure_solver.name == "cg":
-            return [
-                "apply_ppe_operator",
-                "solve_residual",
-                "solve_cg_precondition",
-                "solve_cg_step",
-                "solve_cg_direction",
-                "array_inner",
-            ]
-        return ["apply_ppe_operator", "solve_residual", "solve_jacobi_sweep", "array_inner"]
+        from .plan import solver_kernels
+
+        return list(solver_kernels(self.pressure_solver.name))
 
     def _nonfinite_message(self, state: State) -> str:
         v = state.particle_v.numpy()
