@@ -18,6 +18,7 @@
 import warp as wp
 
 from .params import SphParams
+from .sph_kernels import cubic_w
 
 wp.set_module_options({"enable_backward": False})
 
@@ -106,12 +107,15 @@ def eval_contact_force_breinlinger(
     params: SphParams,
     sigma: float,
     # outputs
-    particle_acc: wp.array(dtype=wp.vec3),
+    contact_force: wp.array(dtype=wp.vec3),
     particle_contact_cos: wp.array(dtype=float),
 ):
+    # contact_force[i]: the line force of contact-line particle i divided by the kernel mass sum of its
+    # neighbourhood, so that spread_contact_force hands each neighbour j the share W_ij F_i / sum_k W_ik
     i = wp.tid()
     w = contact_wall[i]
     particle_contact_cos[i] = 2.0  # > 1 marks "not on the contact line"
+    contact_force[i] = wp.vec3(0.0)
     if w < 0:
         return
     xi = particle_x[i]
@@ -154,4 +158,37 @@ def eval_contact_force_breinlinger(
     if params.dimension == 3:
         line = dx
     force = sigma * (solid_cos[wall_solid[w]] - cos_dyn) * line
-    particle_acc[i] = particle_acc[i] + (force / params.mass) * t
+    wsum = cubic_w(0.0, params.support, params.kernel_norm)
+    for k in range(start, start + neighbor_count[i]):
+        j = neighbor_index[k]
+        if j < params.fluid_count:
+            wsum += cubic_w(wp.length(xi - particle_x[j]), params.support, params.kernel_norm)
+    contact_force[i] = (force / wsum) * t
+
+
+@wp.kernel
+def spread_contact_force(
+    particle_x: wp.array(dtype=wp.vec3),
+    contact_wall: wp.array(dtype=wp.int32),
+    contact_force: wp.array(dtype=wp.vec3),
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    params: SphParams,
+    # outputs
+    particle_acc: wp.array(dtype=wp.vec3),
+):
+    # The line force acts on the liquid near the contact line, not on one particle: a single particle
+    # pushed with sigma dx^(d-2) (a ~ sigma / (rho dx^2)) would leave the drop as a precursor film.
+    j = wp.tid()
+    xj = particle_x[j]
+    f = wp.vec3(0.0)
+    if contact_wall[j] >= 0:
+        f += cubic_w(0.0, params.support, params.kernel_norm) * contact_force[j]
+    start = neighbor_start[j]
+    for k in range(start, start + neighbor_count[j]):
+        i = neighbor_index[k]
+        if i < params.fluid_count:
+            if contact_wall[i] >= 0:
+                f += cubic_w(wp.length(xj - particle_x[i]), params.support, params.kernel_norm) * contact_force[i]
+    particle_acc[j] = particle_acc[j] + f / params.mass

@@ -23,7 +23,12 @@ class ContactForceBreinlinger2013(Term):
 
     name = "contact_force_breinlinger2013"
     citation = "Breinlinger, Polfer, Hashibon & Kraft 2013, J. Comput. Phys. 243:14 (seed eq. 6); Brackbill 1992"
-    kernel_names = ("find_contact_line", "apply_contact_angle_normals", "eval_contact_force_breinlinger")
+    kernel_names = (
+        "find_contact_line",
+        "apply_contact_angle_normals",
+        "eval_contact_force_breinlinger",
+        "spread_contact_force",
+    )
 
     @classmethod
     def enabled(cls, spec) -> bool:
@@ -40,6 +45,7 @@ class ContactForceBreinlinger2013(Term):
             self.contact_wall = wp.zeros(n, dtype=wp.int32, device=d)
             self.contact_tangent = wp.zeros(n, dtype=wp.vec3, device=d)
             self.contact_cos = wp.zeros(n, dtype=float, device=d)
+            self.contact_force = wp.zeros(n, dtype=wp.vec3, device=d)
 
     def prepare(self, ctx: StepContext) -> None:
         m = self.model
@@ -48,18 +54,45 @@ class ContactForceBreinlinger2013(Term):
         nb = ctx.neighbors
         lists = [nb.start, nb.count, nb.index]
         normals = ctx.buffers["normal"]
-        ctx.launch(wk.find_contact_line, n,
-                   [ctx.state.particle_x, normals, m.wall_normal, m.wall_depth, *lists, m.params],
-                   [self.contact_wall, self.contact_tangent, ctx.buffers["free_surface"]])
-        ctx.launch(wk.apply_contact_angle_normals, n,
-                   [self.contact_wall, self.contact_tangent, m.wall_normal, m.wall_solid, self.cosines],
-                   [normals])
+        ctx.launch(
+            wk.find_contact_line,
+            n,
+            [ctx.state.particle_x, normals, m.wall_normal, m.wall_depth, *lists, m.params],
+            [self.contact_wall, self.contact_tangent, ctx.buffers["free_surface"]],
+        )
+        ctx.launch(
+            wk.apply_contact_angle_normals,
+            n,
+            [self.contact_wall, self.contact_tangent, m.wall_normal, m.wall_solid, self.cosines],
+            [normals],
+        )
 
     def apply(self, ctx: StepContext) -> None:
         m = self.model
         nb = ctx.neighbors
-        ctx.launch(wk.eval_contact_force_breinlinger, m.fluid_count,
-                   [ctx.state.particle_x, ctx.buffers["free_surface"], self.contact_wall, self.contact_tangent,
-                    m.wall_normal, m.wall_depth, m.wall_solid, self.cosines, nb.start, nb.count, nb.index, m.params,
-                    m.spec.physics.surface_tension],
-                   [ctx.particle_acc, self.contact_cos])
+        ctx.launch(
+            wk.eval_contact_force_breinlinger,
+            m.fluid_count,
+            [
+                ctx.state.particle_x,
+                ctx.buffers["free_surface"],
+                self.contact_wall,
+                self.contact_tangent,
+                m.wall_normal,
+                m.wall_depth,
+                m.wall_solid,
+                self.cosines,
+                nb.start,
+                nb.count,
+                nb.index,
+                m.params,
+                m.spec.physics.surface_tension,
+            ],
+            [self.contact_force, self.contact_cos],
+        )
+        ctx.launch(
+            wk.spread_contact_force,
+            m.fluid_count,
+            [ctx.state.particle_x, self.contact_wall, self.contact_force, nb.start, nb.count, nb.index, m.params],
+            [ctx.particle_acc],
+        )
