@@ -13,7 +13,7 @@ import numpy as np
 import warp as wp
 
 from .model import Model, build_model
-from .solver import Solver, StepInfo
+from .solver import SimulationError, Solver, StepInfo
 from .spec import SceneSpec
 
 
@@ -55,8 +55,15 @@ class Simulation:
 
     # -- advancing ------------------------------------------------------------------------------
     def step(self, dt: float | None = None, dt_cap: float = float("inf")) -> StepInfo:
-        """One solver step of ``dt`` [s] (adaptive when None, capped at ``dt_cap``)."""
-        info = self.solver.step(self._state, self._next, dt, dt_cap)
+        """One solver step of ``dt`` [s] (adaptive when None, capped at ``dt_cap``).
+
+        Raises :class:`~dropsph_warp.solver.SimulationError` naming the step and time when the state
+        turns non-finite or the time step collapses; the state before the failed step is kept.
+        """
+        try:
+            info = self.solver.step(self._state, self._next, dt, dt_cap)
+        except SimulationError as exc:
+            raise SimulationError(f"step {self.steps + 1} at t = {self.time:.6g} s: {exc}") from None
         self._state, self._next = self._next, self._state
         self.time += info.dt
         self.steps += 1

@@ -253,8 +253,15 @@ class Solver:
         return list(solver_kernels(self.pressure_solver.name))
 
     def _nonfinite_message(self, state: State) -> str:
+        """Name the particles whose own position or velocity is non-finite (the cause), else those whose
+        acceleration is (a neighbour's bad value spreads into every acceleration within a support)."""
+        n = self.model.fluid_count
+        x = state.particle_x.numpy()[:n]
         v = state.particle_v.numpy()
-        a = self.acc.numpy()
-        bad = np.nonzero(~(np.isfinite(v).all(axis=1) & np.isfinite(a).all(axis=1)))[0]
-        ids = self.model.particle_ids[bad[:10]].tolist()
-        return f"non-finite velocity or acceleration in {len(bad)} particle(s); first ids {ids}"
+        own = np.nonzero(~(np.isfinite(x).all(axis=1) & np.isfinite(v).all(axis=1)))[0]
+        what = "position or velocity"
+        if len(own) == 0:
+            own = np.nonzero(~np.isfinite(self.acc.numpy()).all(axis=1))[0]
+            what = "acceleration"
+        ids = self.model.particle_ids[own[:10]].tolist()
+        return f"non-finite {what} in {len(own)} particle(s); first ids {ids}"
