@@ -57,10 +57,15 @@ def scene_metadata(spec: SceneSpec, device: str) -> dict:
 
 
 def run_scene(spec: SceneSpec, device: str | None = None, progress: bool = True, out: str | None = None) -> RunResult:
-    """Simulate ``spec.output.frames`` frames and write the USD cache and the metrics JSON."""
+    """Simulate ``spec.output.frames`` frames and write the USD cache and the metrics JSON.
+
+    If the simulation stops (:class:`~dropsph_warp.solver.SimulationError`), the cache and the metrics of
+    the frames completed so far are written before the error propagates.
+    """
     from .io.usd_cache import UsdCacheWriter
     from .metrics import MetricsRecorder
     from .simulation import Simulation
+    from .solver import SimulationError
 
     sim = Simulation(spec, device)
     usd_path = Path(out or spec.output.path)
@@ -91,7 +96,15 @@ def run_scene(spec: SceneSpec, device: str | None = None, progress: bool = True,
     ) as writer:
         _write_frame(sim, writer, recorder)
         for _ in range(spec.output.frames):
-            steps = sim.advance_frame()
+            try:
+                steps = sim.advance_frame()
+            except SimulationError:
+                # keep what was computed: the cache and metrics hold every completed frame
+                writer.close()
+                recorder.write_json(metrics_path_for(usd_path))
+                if bar is not None:
+                    bar.close()
+                raise
             _write_frame(sim, writer, recorder)
             if bar is not None:
                 info = sim.last_step

@@ -39,3 +39,27 @@ def test_time_step_collapse_is_reported():
     )
     with pytest.raises(dw.SimulationError, match=r"step 1 at t = 0 s: time step .* fell below numerics.dt_min"):
         sim.step()
+
+
+def test_a_stopped_run_keeps_its_completed_frames(tmp_path, monkeypatch):
+    from dropsph_warp.io.usd_checks import read_frames, validate_cache
+    from dropsph_warp.runner import run_scene
+    from dropsph_warp.simulation import Simulation
+
+    out = tmp_path / "stopped.usda"
+    spec = dw.SceneSpec.from_toml(
+        SCENES / "droplet_on_plate.toml", ["numerics.particle_spacing=5e-4", "output.frames=5", f'output.path="{out}"']
+    )
+    real = Simulation.advance_frame
+
+    def failing(self, callback=None):
+        if self.frame == 2:
+            raise dw.SimulationError("injected failure")
+        return real(self, callback)
+
+    monkeypatch.setattr(Simulation, "advance_frame", failing)
+    with pytest.raises(dw.SimulationError, match="injected"):
+        run_scene(spec, device="cpu", progress=False)
+    assert validate_cache(out, velocity_rtol=None) == []
+    assert [f["frame"] for f in read_frames(out)] == [0, 1, 2]
+    assert out.with_name("stopped.metrics.json").exists()
