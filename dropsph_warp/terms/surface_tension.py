@@ -48,9 +48,12 @@ class SurfaceTensionLaplacePressure(Term):
             self.surface_pressure = wp.zeros(n, dtype=float, device=m.device)
             self.raw_pressure = wp.zeros(n, dtype=float, device=m.device)
         nb = ctx.neighbors
-        ctx.launch(stk.compute_normals, n,
-                   [ctx.state.particle_x, ctx.buffers["density"], nb.start, nb.count, nb.index, m.params],
-                   [self.normals])
+        ctx.launch(
+            stk.compute_normals,
+            n,
+            [ctx.state.particle_x, ctx.buffers["density"], nb.start, nb.count, nb.index, m.params],
+            [self.normals],
+        )
         ctx.buffers["normal"] = self.normals
         ctx.buffers["surface_pressure"] = self.surface_pressure
 
@@ -61,13 +64,26 @@ class SurfaceTensionLaplacePressure(Term):
         n = m.fluid_count
         nb = ctx.neighbors
         lists = [nb.start, nb.count, nb.index]
-        ctx.launch(stk.compute_surface_curvature, n,
-                   [ctx.state.particle_x, self.normals, ctx.buffers["free_surface"], *lists, m.params, 0.5,
-                    m.spec.physics.surface_tension],
-                   [self.raw_pressure])
-        ctx.launch(stk.smooth_surface_pressure, n,
-                   [ctx.state.particle_x, ctx.buffers["free_surface"], self.raw_pressure, *lists, m.params],
-                   [self.surface_pressure])
+        ctx.launch(
+            stk.compute_surface_curvature,
+            n,
+            [
+                ctx.state.particle_x,
+                self.normals,
+                ctx.buffers["free_surface"],
+                *lists,
+                m.params,
+                0.5,
+                m.spec.physics.surface_tension,
+            ],
+            [self.raw_pressure],
+        )
+        ctx.launch(
+            stk.smooth_surface_pressure,
+            n,
+            [ctx.state.particle_x, ctx.buffers["free_surface"], self.raw_pressure, *lists, m.params],
+            [self.surface_pressure],
+        )
 
     def dt_limit(self) -> float:
         return capillary_dt_limit(self.model.spec)
