@@ -57,6 +57,12 @@ def wall_ghost_offset(
     return rest_density / dt * normal_speed * wp.dot(nw, d) + wp.dot(tangential, d)
 
 
+@wp.func
+def ppe_coefficient(rij: wp.vec3, r: float, params: SphParams):
+    """a_ij = -2 V F_ij >= 0, the PPE matrix coupling of a pair (the same for the source, A and Jacobi)."""
+    return -2.0 * params.volume * laplacian_factor(rij, r, params.support, params.kernel_norm, params.eta2)
+
+
 @wp.kernel
 def compute_ppe_system(
     particle_x: wp.array(dtype=wp.vec3),
@@ -105,7 +111,7 @@ def compute_ppe_system(
         xj = particle_x[j]
         rij = xi - xj
         r = wp.length(rij)
-        a = -2.0 * vol * laplacian_factor(rij, r, h, norm, params.eta2)
+        a = ppe_coefficient(rij, r, params)
         moment -= a * rij
         if j < params.fluid_count:
             div += vol * wp.dot(particle_v_star[j] - ui, cubic_grad(rij, r, h, norm))
@@ -151,7 +157,7 @@ def apply_ppe_operator(
         if j < params.fluid_count:
             rij = xi - particle_x[j]
             r = wp.length(rij)
-            a = -2.0 * params.volume * laplacian_factor(rij, r, params.support, params.kernel_norm, params.eta2)
+            a = ppe_coefficient(rij, r, params)
             pj = float(0.0)
             if particle_free_surface[j] == 0:
                 pj = pressure[j]
@@ -187,7 +193,7 @@ def solve_jacobi_sweep(
             if particle_free_surface[j] == 0:
                 rij = xi - particle_x[j]
                 r = wp.length(rij)
-                a = -2.0 * params.volume * laplacian_factor(rij, r, params.support, params.kernel_norm, params.eta2)
+                a = ppe_coefficient(rij, r, params)
                 off += a * pressure_in[j]
     p_jacobi = (ppe_rhs[i] + off) / ppe_diag[i]
     pressure_out[i] = (1.0 - relaxation) * pressure_in[i] + relaxation * p_jacobi
