@@ -181,8 +181,13 @@ class _Vec:
 
 
 @dataclass(frozen=True)
+class _Bool:
+    what: str
+
+
+@dataclass(frozen=True)
 class _Field:
-    kind: _Num | _Str | _Vec
+    kind: _Num | _Str | _Vec | _Bool
     required: bool = False
 
 
@@ -221,6 +226,7 @@ _NUMERICS = {
     "shifting": _Field(_Num("a number in [0, 20] (0 disables particle shifting)", ge=0.0, le=20.0)),
     "free_surface_threshold": _Field(_Num("a number in (0, 1) (exclusive)", gt=0.0, lt=1.0)),
     "curvature_weight": _Field(_Num("a number in [0, 10] (weight of Akinci's curvature term)", ge=0.0, le=10.0)),
+    "zero_virial_cohesion": _Field(_Bool("a boolean (Akinci cohesion with the repulsive core that zeroes its virial)")),
 }
 _OUTPUT = {
     "fps": _Field(_Num("a positive number of frames per second", gt=0.0)),
@@ -522,6 +528,10 @@ class _Parser:
             return self.number(p, v, kind)
         if isinstance(kind, _Str):
             return self.string(p, v, kind)
+        if isinstance(kind, _Bool):
+            if not isinstance(v, bool):
+                self.fail(p, f"must be {kind.what} (true or false), not {_type_name(v)}")
+            return v
         return self.vector(p, v, kind)
 
     def _describe(self, kind: _Num | _Str | _Vec) -> str:

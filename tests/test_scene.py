@@ -391,3 +391,12 @@ def test_check_does_not_import_warp(tmp_path):
     assert res.returncode == 0, res.stderr
     assert "HEAVY []" in res.stdout, res.stdout
     assert "droplet_on_plate" in res.stdout and "4,189 particles" in res.stdout
+
+
+def test_boolean_key_accepts_only_booleans(tmp_path):
+    scene = tmp_path / "b.toml"
+    scene.write_text(SCENE_3D)
+    assert parse_scene(scene, ["numerics.zero_virial_cohesion=false"]).numerics.zero_virial_cohesion is False
+    assert parse_scene(scene).numerics.zero_virial_cohesion is True
+    with pytest.raises(SceneError, match=r"numerics.zero_virial_cohesion = 1: must be a boolean .* not an integer"):
+        parse_scene(scene, ["numerics.zero_virial_cohesion=1"])
