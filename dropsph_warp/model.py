@@ -8,7 +8,7 @@ import numpy as np
 import warp as wp
 
 from .kernels.params import SphParams
-from .kernels.sph_kernels import cubic_norm
+from .kernels.sph_kernels import cubic_norm, cubic_w_host
 from .sampling import BoundarySamples, lattice_offsets, sample_fluid_body, sample_solids
 from .spec import SceneSpec
 
@@ -16,9 +16,7 @@ from .spec import SceneSpec
 def lattice_kernel_sum(spacing: float, support: float, dimension: int) -> float:
     """sum_j W(|x_i - x_j|) [1/m^d] over a full regular lattice, the particle itself included."""
     r = np.linalg.norm(lattice_offsets(support, spacing, dimension), axis=1)
-    q = r / support
-    w = np.where(q <= 0.5, 6 * q**3 - 6 * q**2 + 1, 2 * (1 - q) ** 3)
-    return float(cubic_norm(support, dimension) * w.sum())
+    return float(cubic_w_host(r, support, dimension).sum())
 
 
 @dataclass

@@ -34,10 +34,11 @@ def _axis_counts(dimension: int) -> int:
     return 3 if dimension == 3 else 2
 
 
-def lattice_offsets(radius: float, spacing: float, dimension: int) -> np.ndarray:
-    """Integer-lattice offsets (multiples of ``spacing``) within ``radius``, the origin included, (K,3)."""
-    n = int(math.ceil(radius / spacing))
-    rng = np.arange(-n, n + 1, dtype=np.float64) * spacing
+def lattice_offsets(radius: float, spacing: float, dimension: int, cell_centred: bool = False) -> np.ndarray:
+    """Lattice offsets within ``radius``, (K,3): multiples of ``spacing`` (the origin included), or with
+    ``cell_centred`` the half-integer lattice (i + 1/2) spacing."""
+    n = int(math.ceil(radius / spacing)) + 1
+    rng = (np.arange(-n, n + 1, dtype=np.float64) + (0.5 if cell_centred else 0.0)) * spacing
     zs = rng if dimension == 3 else np.zeros(1)
     grid = np.stack(np.meshgrid(rng, rng, zs, indexing="ij"), axis=-1).reshape(-1, 3)
     return grid[np.linalg.norm(grid, axis=1) < radius]
@@ -62,11 +63,7 @@ def sample_fluid_body(body: FluidBodySpec, spacing: float, dimension: int) -> np
     dims = _axis_counts(dimension)
     if body.shape == "sphere":
         c = np.asarray(body.center, dtype=np.float64)
-        n = int(math.ceil(body.radius / spacing)) + 1
-        rng = (np.arange(-n, n) + 0.5) * spacing
-        zs = rng if dimension == 3 else np.zeros(1)
-        off = np.stack(np.meshgrid(rng, rng, zs, indexing="ij"), axis=-1).reshape(-1, 3)
-        return c[None, :] + off[np.linalg.norm(off, axis=1) < body.radius]
+        return c[None, :] + lattice_offsets(body.radius, spacing, dimension, cell_centred=True)
     if body.shape == "box":
         return box_lattice(body.lower, body.upper, spacing, dims)
     raise ValueError(f"unknown fluid shape {body.shape!r}")

@@ -80,7 +80,7 @@ class Simulation:
             taken += 1
             if callback is not None:
                 callback(self, info)
-        self.time = max(self.time, target) if abs(self.time - target) < 1e-9 * self.frame_duration else self.time
+        self.time = target  # dt was capped at the remaining time: only round-off is left
         self.remove_escaped()
         return taken
 

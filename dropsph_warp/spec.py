@@ -85,7 +85,7 @@ class NumericsSpec:
     pressure_solver: ``"cg"`` or ``"jacobi"``; pressure_tolerance: relative residual [-];
     pressure_max_iterations: iteration cap per step; jacobi_relaxation: omega in (0, 1].
     cfl, viscous_number, force_number, capillary_number: the coefficients of the adaptive time step
-    (see :mod:`dropsph_warp.timestep`); dt_max, dt_min [s]. density_relaxation: weight of the
+    (see :meth:`dropsph_warp.solver.Solver.time_step_limit`); dt_max, dt_min [s]. density_relaxation: weight of the
     density-invariance source blended into the velocity-divergence PPE source [-].
     shifting: particle-shifting coefficient A of Lind et al. 2012 [-] (0 disables shifting).
     free_surface_threshold: position divergence below which a particle is free surface, as a

@@ -34,18 +34,17 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .kernels.sph_kernels import cubic_norm
+from .kernels.sph_kernels import cubic_dw_host, cubic_w_host
+from .kernels.surface_tension import COHESION_NORM_2D
 from .model import lattice_kernel_sum
 from .sampling import lattice_offsets
-
-COHESION_NORM_2D_HAT = 12.83392970131775  # see kernels/surface_tension.py
 
 
 def cohesion_norm(support: float, dimension: int) -> float:
     """Normalisation of Akinci's cohesion kernel C for support h in 2D or 3D."""
     if dimension == 3:
         return 32.0 / (math.pi * support**9)
-    return COHESION_NORM_2D_HAT / support**8
+    return COHESION_NORM_2D / support**8
 
 
 def cohesion_kernel(r: np.ndarray, h: float, dimension: int) -> np.ndarray:
@@ -57,18 +56,6 @@ def cohesion_kernel(r: np.ndarray, h: float, dimension: int) -> np.ndarray:
     return cohesion_norm(h, dimension) * c
 
 
-def _cubic_dw(r: np.ndarray, h: float, dimension: int) -> np.ndarray:
-    q = r / h
-    dw = np.where(q <= 0.5, 18 * q**2 - 12 * q, -6 * (1 - q) ** 2) / h
-    return np.where(q > 1.0, 0.0, dw) * cubic_norm(h, dimension)
-
-
-def _cubic_w(r: np.ndarray, h: float, dimension: int) -> np.ndarray:
-    q = r / h
-    w = np.where(q <= 0.5, 6 * q**3 - 6 * q**2 + 1, 2 * (1 - q) ** 3)
-    return np.where(q > 1.0, 0.0, w) * cubic_norm(h, dimension)
-
-
 REPULSION_SUPPORT_FRACTION = 0.6  # h_r / h of the repulsive core
 
 
@@ -78,14 +65,14 @@ def repulsion_lambda(spacing: float, support: float, dimension: int) -> float:
     r = np.linalg.norm(off, axis=1)
     r = r[r > 0]
     hr = REPULSION_SUPPORT_FRACTION * support
-    return float(np.sum(r * cohesion_kernel(r, support, dimension)) / np.sum(r * _cubic_w(r, hr, dimension)))
+    return float(np.sum(r * cohesion_kernel(r, support, dimension)) / np.sum(r * cubic_w_host(r, hr, dimension)))
 
 
 def pair_shape(r: np.ndarray, support: float, dimension: int, repulsion: float) -> np.ndarray:
     """The cohesion pair shape C(r) - lambda W(r, h_r) [1/m^d] applied by the kernels."""
     out = cohesion_kernel(r, support, dimension)
     if repulsion:
-        out = out - repulsion * _cubic_w(r, REPULSION_SUPPORT_FRACTION * support, dimension)
+        out = out - repulsion * cubic_w_host(r, REPULSION_SUPPORT_FRACTION * support, dimension)
     return out
 
 
@@ -148,11 +135,11 @@ def akinci_accelerations(
     rij = x[i] - x[j]
     r = np.linalg.norm(rij, axis=1)
     n = len(x)
-    rho = np.full(n, mass * _cubic_w(np.zeros(1), support, dimension)[0])
-    w = mass * _cubic_w(r, support, dimension)
+    rho = np.full(n, mass * cubic_w_host(np.zeros(1), support, dimension)[0])
+    w = mass * cubic_w_host(r, support, dimension)
     np.add.at(rho, i, w)
     np.add.at(rho, j, w)
-    grad = (_cubic_dw(r, support, dimension) / np.maximum(r, 1e-30))[:, None] * rij  # grad_i W_ij
+    grad = (cubic_dw_host(r, support, dimension) / np.maximum(r, 1e-30))[:, None] * rij  # grad_i W_ij
     normal = np.zeros_like(x)
     np.add.at(normal, i, -(mass / rho[j])[:, None] * grad)
     np.add.at(normal, j, (mass / rho[i])[:, None] * grad)

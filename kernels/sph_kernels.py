@@ -6,6 +6,7 @@ with k = 8 / (pi h^3) in 3D and 40 / (7 pi h^2) in 2D (passed in as ``norm``).
 
 import math
 
+import numpy as np
 import warp as wp
 
 wp.set_module_options({"enable_backward": False})
@@ -19,6 +20,20 @@ def cubic_norm(support_radius: float, dimension: int) -> float:
     if dimension == 2:
         return 40.0 / (7.0 * math.pi * h**2)
     raise ValueError(f"dimension must be 2 or 3, got {dimension}")
+
+
+def cubic_w_host(r, h: float, dimension: int):
+    """numpy twin of :func:`cubic_w` for arrays of r [m] (start-up lattice sums, reference tests)."""
+    q = np.asarray(r, dtype=np.float64) / h
+    w = np.where(q <= 0.5, 6 * q**3 - 6 * q**2 + 1, 2 * (1 - q) ** 3)
+    return np.where(q > 1.0, 0.0, w) * cubic_norm(h, dimension)
+
+
+def cubic_dw_host(r, h: float, dimension: int):
+    """numpy twin of :func:`cubic_dw` (dW/dr)."""
+    q = np.asarray(r, dtype=np.float64) / h
+    dw = np.where(q <= 0.5, 18 * q**2 - 12 * q, -6 * (1 - q) ** 2) / h
+    return np.where(q > 1.0, 0.0, dw) * cubic_norm(h, dimension)
 
 
 @wp.func
