@@ -6,8 +6,6 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numpy as np
-
 from .spec import SceneSpec
 
 
@@ -62,7 +60,7 @@ def run_scene(spec: SceneSpec, device: str | None = None, progress: bool = True,
     If the simulation stops (:class:`~dropsph_warp.solver.SimulationError`), the cache and the metrics of
     the frames completed so far are written before the error propagates.
     """
-    from .io.usd_cache import UsdCacheWriter
+    from .cache_output import FrameOutput, open_cache_writer
     from .metrics import MetricsRecorder
     from .simulation import Simulation
     from .solver import SimulationError
@@ -86,15 +84,14 @@ def run_scene(spec: SceneSpec, device: str | None = None, progress: bool = True,
 
         bar = tqdm(total=spec.output.frames, unit="frame", desc=spec.name, dynamic_ncols=True)
     t0 = time.perf_counter()
-    with UsdCacheWriter(
+    frame_output = FrameOutput(spec, sim.model.params.volume, device=sim.device)
+    with open_cache_writer(
+        spec,
         usd_path,
-        spec.output.fps,
-        spec.particle_radius,
         scene_metadata=scene_metadata(spec, sim.device),
         solid_positions=sim.solid_positions() if sim.model.boundary_count else None,
-        solid_radius=spec.particle_radius,
     ) as writer:
-        _write_frame(sim, writer, recorder)
+        _write_frame(sim, writer, recorder, frame_output)
         for _ in range(spec.output.frames):
             try:
                 steps = sim.advance_frame()
@@ -105,7 +102,7 @@ def run_scene(spec: SceneSpec, device: str | None = None, progress: bool = True,
                 if bar is not None:
                     bar.close()
                 raise
-            _write_frame(sim, writer, recorder)
+            _write_frame(sim, writer, recorder, frame_output)
             if bar is not None:
                 info = sim.last_step
                 bar.set_postfix_str(
@@ -130,11 +127,6 @@ def run_scene(spec: SceneSpec, device: str | None = None, progress: bool = True,
     )
 
 
-def _write_frame(sim, writer, recorder) -> None:
-    x = sim.positions()
-    v = sim.velocities()
-    fs = sim.free_surface()
-    writer.add_frame(
-        sim.frame, x, v, sim.ids(), density=sim.density(), pressure=sim.pressure(), free_surface=fs.astype(np.int32)
-    )
-    recorder.record(sim.time, x, v, fs)
+def _write_frame(sim, writer, recorder, frame_output) -> None:
+    x, v = frame_output.write(writer, sim)
+    recorder.record(sim.time, x, v, sim.free_surface())

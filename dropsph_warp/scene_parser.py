@@ -31,7 +31,19 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 from .errors import InputError
-from .spec import DomainSpec, FluidBodySpec, NumericsSpec, OutputSpec, PhysicsSpec, SceneSpec, SolidSpec, Vec3
+from .spec import (
+    OUTPUT_GEOMETRIES,
+    OUTPUT_LAYOUTS,
+    OUTPUT_PRIMVARS,
+    DomainSpec,
+    FluidBodySpec,
+    NumericsSpec,
+    OutputSpec,
+    PhysicsSpec,
+    SceneSpec,
+    SolidSpec,
+    Vec3,
+)
 
 __all__ = [
     "MAX_FLUID_PARTICLES",
@@ -186,8 +198,16 @@ class _Bool:
 
 
 @dataclass(frozen=True)
+class _StrList:
+    """A list of distinct strings, each one of ``choices``."""
+
+    what: str
+    choices: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
 class _Field:
-    kind: _Num | _Str | _Vec | _Bool
+    kind: _Num | _Str | _Vec | _Bool | _StrList
     required: bool = False
 
 
@@ -233,6 +253,14 @@ _OUTPUT = {
     "frames": _Field(_Num(f"a whole number in [1, {MAX_FRAMES}]", ge=1, le=MAX_FRAMES, integer=True)),
     "end_time": _Field(_Num("a positive number of seconds", gt=0.0)),
     "path": _Field(_Str("a file name ending in .usd, .usda or .usdc", suffixes=(".usd", ".usda", ".usdc"))),
+    "layout": _Field(_Str("one of", choices=OUTPUT_LAYOUTS)),
+    "geometry": _Field(_Str("one of", choices=OUTPUT_GEOMETRIES)),
+    "primvars": _Field(_StrList("a list of distinct primvar names", choices=OUTPUT_PRIMVARS)),
+    "mesh": _Field(_Bool("a boolean (write the liquid surface mesh /Sim/Surface; 3D scenes only)")),
+    "mesh_cell": _Field(_Num("a number in [0.2, 2] (grid spacing / particle_spacing)", ge=0.2, le=2.0)),
+    "mesh_radius": _Field(_Num("a number in [1, 4] (splat kernel support / particle_spacing)", ge=1.0, le=4.0)),
+    "mesh_smoothing": _Field(_Num("a whole number in [0, 10] (grid smoothing passes)", ge=0, le=10, integer=True)),
+    "mesh_iso": _Field(_Num("a number in (0, 1) (iso level of the liquid fraction)", gt=0.0, lt=1.0)),
 }
 _NAME = _Field(_Str("a non-empty string"))
 _FLUID_COMMON = {
@@ -532,7 +560,20 @@ class _Parser:
             if not isinstance(v, bool):
                 self.fail(p, f"must be {kind.what} (true or false), not {_type_name(v)}")
             return v
+        if isinstance(kind, _StrList):
+            return self.string_list(p, v, kind)
         return self.vector(p, v, kind)
+
+    def string_list(self, p: tuple, v: Any, kind: _StrList) -> tuple[str, ...]:
+        allowed = ", ".join(_fmt_str(c) for c in kind.choices)
+        if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+            self.fail(p, f"must be {kind.what} (any of {allowed}), not {_type_name(v)}")
+        for x in v:
+            if x not in kind.choices:
+                self.fail(p, f"{_fmt_str(x)} is not allowed{_did_you_mean(x, kind.choices)}; allowed: {allowed}")
+        if len(set(v)) != len(v):
+            self.fail(p, f"must be {kind.what}; {_fmt_str(next(x for x in v if v.count(x) > 1))} is repeated")
+        return tuple(v)
 
     def _describe(self, kind: _Num | _Str | _Vec) -> str:
         if isinstance(kind, _Str) and kind.choices:
@@ -715,6 +756,8 @@ class _Parser:
                     related=self.keys("output.fps"),
                 )
             out["frames"] = frames
+        if out.get("mesh") and self.dim != 3:
+            self.fail(("output", "mesh"), "needs a 3D scene (scene.dimension = 3): the surface mesh is 3D")
         output = OutputSpec(**out)
 
         fluids_raw = self.array("fluid")

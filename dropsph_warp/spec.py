@@ -113,13 +113,37 @@ class NumericsSpec:
     zero_virial_cohesion: bool = True
 
 
+#: ``output.layout``: one USD file, or one file per frame stitched with value clips into a shot file.
+OUTPUT_LAYOUTS = ("single", "clips")
+#: ``output.geometry``: UsdGeomPointInstancer with a sphere prototype, or UsdGeomPoints.
+OUTPUT_GEOMETRIES = ("instancer", "points")
+#: ``output.primvars``: per-particle values written with vertex interpolation (``wetness`` goes on the wall
+#: particles, /Sim/Solids; the others on the fluid particles).
+OUTPUT_PRIMVARS = ("density", "pressure", "speed", "free_surface", "droplet_id", "wetness")
+
+
 @dataclass(frozen=True)
 class OutputSpec:
-    """Output settings: frames per second [1/s], frame count (or end_time [s]), and the USD path."""
+    """Output settings: frames per second [1/s], frame count (or end_time [s]), the USD path and what it holds.
+
+    layout: ``"single"`` (one file, held in memory until the run ends) or ``"clips"`` (one file per frame,
+    value clips; for long runs). geometry: ``"instancer"`` or ``"points"``. primvars: names from
+    :data:`OUTPUT_PRIMVARS`. mesh: write the liquid surface ``/Sim/Surface`` (3D); mesh_cell: grid spacing /
+    dx; mesh_radius: splat kernel support / dx; mesh_smoothing: grid smoothing passes; mesh_iso: iso level of
+    the liquid fraction (see :mod:`dropsph_warp.surface_mesh`).
+    """
 
     fps: float = 60.0
     frames: int = 60
     path: str = "out/simulation.usdc"
+    layout: str = "single"
+    geometry: str = "instancer"
+    primvars: tuple[str, ...] = ("density", "pressure", "free_surface")
+    mesh: bool = False
+    mesh_cell: float = 0.5
+    mesh_radius: float = 2.0
+    mesh_smoothing: int = 1
+    mesh_iso: float = 0.5
 
 
 @dataclass(frozen=True)

@@ -57,13 +57,24 @@ from collections.abc import Mapping
 import numpy as np
 from pxr import Gf, Kind, Sdf, Usd, UsdGeom, Vt
 
-__all__ = ["UsdCacheWriter", "SIM_PATH", "DROPLETS_PATH", "PROTOTYPES_PATH", "PARTICLE_PATH", "SOLIDS_PATH"]
+__all__ = [
+    "UsdCacheWriter",
+    "GEOMETRIES",
+    "SIM_PATH",
+    "DROPLETS_PATH",
+    "PROTOTYPES_PATH",
+    "PARTICLE_PATH",
+    "SOLIDS_PATH",
+    "SURFACE_PATH",
+]
 
 SIM_PATH = Sdf.Path("/Sim")
 DROPLETS_PATH = SIM_PATH.AppendChild("Droplets")
 PROTOTYPES_PATH = DROPLETS_PATH.AppendChild("Prototypes")
 PARTICLE_PATH = PROTOTYPES_PATH.AppendChild("Particle")
 SOLIDS_PATH = SIM_PATH.AppendChild("Solids")
+SURFACE_PATH = SIM_PATH.AppendChild("Surface")
+GEOMETRIES = ("instancer", "points")
 
 _EXTENSIONS = (".usd", ".usda", ".usdc")
 _UNITS = {"density": "kg/m^3", "pressure": "Pa"}
@@ -196,20 +207,88 @@ class _PrimvarSpec:
         return Vt.Vec3fArray.FromNumpy(out)
 
 
+def _export_atomic(layer: Sdf.Layer, target: pathlib.Path) -> None:
+    """Export ``layer`` to ``<target stem>.tmp-<pid><ext>`` beside ``target``, fsync it and rename it onto
+    ``target``: a reader (or a run killed at any instant) sees the old file or the new one, never a part."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_name(f".{target.stem}.tmp-{os.getpid()}{target.suffix}")
+    try:
+        if not layer.Export(str(tmp)):
+            raise OSError(f"USD failed to export {str(tmp)!r}")
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, target)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _empty_extent():
+    # UsdGeom's encoding of an empty bound (what GfRange3f() holds): min = +FLT_MAX, max = -FLT_MAX.
+    big = float(np.finfo(np.float32).max)
+    return Vt.Vec3fArray([Gf.Vec3f(big), Gf.Vec3f(-big)])
+
+
+def _padded_extent(points: np.ndarray, pad: float):
+    """float32 extent (Vt.Vec3fArray of 2) of ``points`` padded by ``pad``, rounded outwards so it truly
+    contains them; the empty bound for no points."""
+    if not len(points):
+        return _empty_extent()
+    lo = (points.min(axis=0).astype(np.float64) - pad).astype(np.float32)
+    hi = (points.max(axis=0).astype(np.float64) + pad).astype(np.float32)
+    lo, hi = np.nextafter(lo, np.float32(-np.inf)), np.nextafter(hi, np.float32(np.inf))
+    return Vt.Vec3fArray.FromNumpy(np.stack([lo, hi]))
+
+
+def _check_primvar_arrays(values: Mapping, n: int, what: str) -> dict[str, np.ndarray]:
+    arrays: dict[str, np.ndarray] = {}
+    for name, value in values.items():
+        arr = np.asarray(value)
+        if arr.shape[:1] != (n,) or arr.ndim > 2 or (arr.ndim == 2 and arr.shape[1] != 3):
+            raise ValueError(f"{what} {name!r} must have shape ({n},) or ({n}, 3), got {arr.shape}")
+        if arr.dtype.kind not in "biuf":
+            raise ValueError(f"{what} {name!r} must be bool, integer or float, got dtype {arr.dtype}")
+        arrays[name] = arr
+    return arrays
+
+
+def _mesh_arrays(mesh, frame: int):
+    """(points (V, 3) float32, face indices (F*3,) int32, normals (V, 3) float32) of a surface mesh given as an
+    object with ``points``, ``faces``, ``normals`` attributes or as such a 3-tuple; ValueError if inconsistent."""
+    if isinstance(mesh, (tuple, list)):
+        if len(mesh) != 3:
+            raise ValueError(f"frame {frame}: mesh must be (points, faces, normals), got {len(mesh)} items")
+        points, faces, normals = mesh
+    else:
+        points, faces, normals = mesh.points, mesh.faces, mesh.normals
+    pts = _as_points("mesh points", points)
+    nrm = _as_points("mesh normals", normals, pts.shape[0])
+    f = np.asarray(faces)
+    if f.size and (f.dtype.kind not in "iu" or f.reshape(-1).size % 3):
+        raise ValueError(f"frame {frame}: mesh faces must be integer triangles (F, 3), got {f.shape} {f.dtype}")
+    f = np.ascontiguousarray(f.reshape(-1), dtype=np.int32)
+    if f.size and (f.min() < 0 or f.max() >= pts.shape[0]):
+        raise ValueError(f"frame {frame}: mesh face indices outside [0, {pts.shape[0]})")
+    return pts, f, nrm
+
+
 class UsdCacheWriter:
-    """Writes a time-sampled UsdGeomPointInstancer cache of a particle simulation.
+    """Writes a time-sampled particle cache of a simulation as USD (one file, or value clips).
 
     Parameters
     ----------
     path:
-        Target file; ``.usd`` / ``.usdc`` (binary crate) or ``.usda`` (text). Parent directories are created
-        on :meth:`close`.
+        Target file; ``.usd`` / ``.usdc`` (binary crate) or ``.usda`` (text). Parent directories are created.
+        With ``layout="clips"`` this is the small shot file that users open (see :mod:`.usd_clips`).
     fps:
         Frames per second; becomes both ``timeCodesPerSecond`` and ``framesPerSecond``. A frame number is a
         time code, so consecutive frames ``f`` and ``f + 1`` must be ``1 / fps`` seconds of simulated time
         apart for the (per-second) velocities to agree with the positions.
     particle_radius:
-        Radius [m] of the prototype sphere, also the pad of each frame's ``extent``.
+        Radius [m] of the prototype sphere (points: half the width), also the pad of each frame's ``extent``.
     up_axis:
         ``"Y"`` or ``"Z"`` (the stage ``upAxis``; positions are written as given).
     scene_metadata:
@@ -221,10 +300,24 @@ class UsdCacheWriter:
         Names of the per-particle primvars :meth:`add_frame` accepts as keyword arguments. Every frame must
         give the same subset of them (a primvar missing from one frame would otherwise hold the previous,
         differently sized, value there).
+    geometry:
+        ``"instancer"`` (``UsdGeomPointInstancer`` with a sphere prototype) or ``"points"``
+        (``UsdGeomPoints``, ``widths`` = particle diameters, constant interpolation).
+    solid_primvars:
+        Names of per-wall-particle primvars (e.g. ``"wetness"``) that every frame gives in ``solid_values``,
+        written time-sampled on ``/Sim/Solids``; needs ``solid_positions``.
+    mesh:
+        When true every frame gives a surface mesh (``add_frame(mesh=...)``), written as the time-sampled
+        ``UsdGeomMesh`` ``/Sim/Surface`` with vertex normals.
+    static_writers:
+        Callables ``f(stage)`` run once on the stage that holds the static prims (the cache stage, or the
+        static layer of a clip cache), after the solids: the hook for further static geometry (colliders).
 
     Use as a context manager (``with UsdCacheWriter(...) as w: w.add_frame(...)``): a normal exit calls
     :meth:`close`; an exception inside the block discards everything and writes no file.
     """
+
+    layout = "single"
 
     def __init__(
         self,
@@ -237,6 +330,10 @@ class UsdCacheWriter:
         solid_positions=None,
         solid_radius=None,
         primvars=("density", "pressure", "free_surface"),
+        geometry: str = "instancer",
+        solid_primvars=(),
+        mesh: bool = False,
+        static_writers=(),
     ):
         self._path = pathlib.Path(path)
         ext = self._path.suffix.lower()
@@ -251,14 +348,10 @@ class UsdCacheWriter:
             raise ValueError(f"particle_radius must be positive and finite, got {particle_radius}")
         if up_axis not in ("Y", "Z"):
             raise ValueError(f"up_axis must be 'Y' or 'Z', got {up_axis!r}")
-        if isinstance(primvars, str):
-            primvars = (primvars,)
-        names = tuple(primvars)
-        for name in names:
-            if not isinstance(name, str) or not Sdf.Path.IsValidNamespacedIdentifier(name):
-                raise ValueError(f"primvar name {name!r} is not a valid USD (namespaced) identifier")
-        if len(set(names)) != len(names):
-            raise ValueError(f"duplicate primvar names in {names}")
+        if geometry not in GEOMETRIES:
+            raise ValueError(f"geometry must be one of {GEOMETRIES}, got {geometry!r}")
+        names = self._names(primvars, "primvar")
+        solid_names = self._names(solid_primvars, "solid primvar")
         custom = _meta_value(dict(scene_metadata), "") if scene_metadata is not None else None
         solids = None
         if solid_positions is not None:
@@ -268,65 +361,142 @@ class UsdCacheWriter:
                 raise ValueError(f"solid_radius must be positive and finite, got {solid_radius}")
         elif solid_radius is not None:
             raise ValueError("solid_radius given without solid_positions")
+        if solid_names and solids is None:
+            raise ValueError(f"solid_primvars {solid_names} given without solid_positions")
 
         self.fps = fps
         self.particle_radius = radius
+        self.geometry = geometry
+        self._up_axis = up_axis
+        self._custom = custom
         self._allowed = names
+        self._solid_allowed = solid_names
+        self._solids = solids
+        self._solid_radius = solid_radius
+        self._mesh = bool(mesh)
+        self._static_writers = tuple(static_writers)
         self._specs: dict[str, _PrimvarSpec] | None = None  # fixed by the first frame
+        self._solid_specs: dict[str, _PrimvarSpec] | None = None
         self._frames: list[int] = []
         self._closed = False
+        self._open()
 
-        fmt = Sdf.FileFormat.FindByExtension(ext.lstrip("."))
-        self._layer = Sdf.Layer.CreateAnonymous(self._path.stem, fmt)
-        self._stage = stage = Usd.Stage.Open(self._layer)
-        stage.SetEditTarget(Usd.EditTarget(self._layer))
-        UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y if up_axis == "Y" else UsdGeom.Tokens.z)
+    @staticmethod
+    def _names(primvars, what: str) -> tuple[str, ...]:
+        if isinstance(primvars, str):
+            primvars = (primvars,)
+        names = tuple(primvars)
+        for name in names:
+            if not isinstance(name, str) or not Sdf.Path.IsValidNamespacedIdentifier(name):
+                raise ValueError(f"{what} name {name!r} is not a valid USD (namespaced) identifier")
+        if len(set(names)) != len(names):
+            raise ValueError(f"duplicate {what} names in {names}")
+        return names
+
+    # ------------------------------------------------------------------ stage building (shared with clips)
+    def _new_stage(self, name: str, ext: str) -> tuple[Sdf.Layer, Usd.Stage]:
+        """An anonymous layer with the stage metadata (units, up axis, fps, customLayerData) and its stage."""
+        fmt = Sdf.FileFormat.FindByExtension(ext.lstrip(".").lower())
+        layer = Sdf.Layer.CreateAnonymous(name, fmt)
+        stage = Usd.Stage.Open(layer)
+        stage.SetEditTarget(Usd.EditTarget(layer))
+        UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y if self._up_axis == "Y" else UsdGeom.Tokens.z)
         UsdGeom.SetStageMetersPerUnit(stage, UsdGeom.LinearUnits.meters)
-        stage.SetTimeCodesPerSecond(fps)
-        stage.SetFramesPerSecond(fps)
-        if custom is not None:
-            self._layer.customLayerData = custom
-        self._layer.documentation = "dropsph-warp ISPH particle cache (positions in m, velocities in m/s)"
-
+        stage.SetTimeCodesPerSecond(self.fps)
+        stage.SetFramesPerSecond(self.fps)
+        if self._custom is not None:
+            layer.customLayerData = self._custom
+        layer.documentation = "dropsph-warp ISPH particle cache (positions in m, velocities in m/s)"
         sim = UsdGeom.Xform.Define(stage, SIM_PATH)
         Usd.ModelAPI(sim.GetPrim()).SetKind(Kind.Tokens.component)
         stage.SetDefaultPrim(sim.GetPrim())
+        return layer, stage
 
-        self._instancer = inst = UsdGeom.PointInstancer.Define(stage, DROPLETS_PATH)
+    def _define_particles(self, stage: Usd.Stage):
+        """Define ``/Sim/Droplets`` (and its prototype); returns the prim's schema object."""
+        r = self.particle_radius
+        if self.geometry == "points":
+            pts = UsdGeom.Points.Define(stage, DROPLETS_PATH)
+            pts.CreateWidthsAttr(Vt.FloatArray([2.0 * r]))  # widths are diameters
+            pts.SetWidthsInterpolation(UsdGeom.Tokens.constant)
+            return pts
+        inst = UsdGeom.PointInstancer.Define(stage, DROPLETS_PATH)
         sphere = UsdGeom.Sphere.Define(stage, PARTICLE_PATH)
-        sphere.CreateRadiusAttr(radius)
-        sphere.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(-radius), Gf.Vec3f(radius)]))
+        sphere.CreateRadiusAttr(r)
+        sphere.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(-r), Gf.Vec3f(r)]))
         # Define() authored "def" ancestors; turn the prototype container into a typed "over" afterwards.
         protos = stage.GetPrimAtPath(PROTOTYPES_PATH)
         protos.SetSpecifier(Sdf.SpecifierOver)
         protos.SetTypeName("Scope")
         inst.CreatePrototypesRel().SetTargets([PARTICLE_PATH])
-        self._attrs = {
-            "positions": inst.CreatePositionsAttr(),
-            "velocities": inst.CreateVelocitiesAttr(),
-            "protoIndices": inst.CreateProtoIndicesAttr(),
-            "ids": inst.CreateIdsAttr(),
-            "extent": inst.CreateExtentAttr(),
-        }
-        self._primvars: dict[str, UsdGeom.Primvar] = {}
+        return inst
 
-        if solids is not None:
+    def write_static_geometry(self, stage: Usd.Stage) -> None:
+        """Author what does not change over time: the wall particles ``/Sim/Solids`` (points, widths,
+        extent), then every ``static_writers`` callable (e.g. collider meshes)."""
+        if self._solids is not None:
             pts = UsdGeom.Points.Define(stage, SOLIDS_PATH)
-            pts.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(solids))
-            pts.CreateWidthsAttr(Vt.FloatArray([2.0 * solid_radius]))
+            pts.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(self._solids))
+            pts.CreateWidthsAttr(Vt.FloatArray([2.0 * self._solid_radius]))
             pts.SetWidthsInterpolation(UsdGeom.Tokens.constant)
-            if len(solids):
-                pts.CreateExtentAttr(self._padded_extent(solids, solid_radius))
+            if len(self._solids):
+                pts.CreateExtentAttr(_padded_extent(self._solids, self._solid_radius))
+        for writer in self._static_writers:
+            writer(stage)
 
-    # ------------------------------------------------------------------ helpers
+    def _author(self, stage: Usd.Stage, t: Usd.TimeCode, data: dict) -> None:
+        """Author one validated frame (``data`` from :meth:`_validate_frame`) on ``stage`` at ``t``."""
+        prim = stage.GetPrimAtPath(DROPLETS_PATH)
+        n = data["n"]
+        if self.geometry == "points":
+            geo = UsdGeom.Points(prim)
+            geo.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy(data["positions"]), t)
+            geo.GetVelocitiesAttr().Set(Vt.Vec3fArray.FromNumpy(data["velocities"]), t)
+            geo.GetIdsAttr().Set(Vt.Int64Array.FromNumpy(data["ids"]), t)
+        else:
+            geo = UsdGeom.PointInstancer(prim)
+            geo.GetPositionsAttr().Set(Vt.Vec3fArray.FromNumpy(data["positions"]), t)
+            geo.GetVelocitiesAttr().Set(Vt.Vec3fArray.FromNumpy(data["velocities"]), t)
+            geo.GetProtoIndicesAttr().Set(Vt.IntArray.FromNumpy(np.zeros(n, dtype=np.int32)), t)
+            geo.GetIdsAttr().Set(Vt.Int64Array.FromNumpy(data["ids"]), t)
+        geo.GetExtentAttr().Set(_padded_extent(data["positions"], self.particle_radius), t)
+        self._author_primvars(prim, self._specs, data["primvars"], t)
+        if data["solid"]:
+            # the cache stage defines the wall prim; a clip frame only overrides it with the primvars
+            solid = stage.GetPrimAtPath(SOLIDS_PATH) or stage.OverridePrim(SOLIDS_PATH)
+            self._author_primvars(solid, self._solid_specs, data["solid"], t)
+        if data["mesh"] is not None:
+            pts, faces, normals = data["mesh"]
+            mesh = UsdGeom.Mesh.Define(stage, SURFACE_PATH)
+            mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)  # a triangle soup, not a subdivision cage
+            mesh.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy(pts), t)
+            mesh.GetFaceVertexCountsAttr().Set(Vt.IntArray.FromNumpy(np.full(faces.size // 3, 3, np.int32)), t)
+            mesh.GetFaceVertexIndicesAttr().Set(Vt.IntArray.FromNumpy(faces), t)
+            mesh.GetNormalsAttr().Set(Vt.Vec3fArray.FromNumpy(normals), t)
+            mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
+            mesh.GetExtentAttr().Set(_padded_extent(pts, 0.0), t)
+
     @staticmethod
-    def _padded_extent(points: np.ndarray, pad: float):
-        """float32 extent (Vt.Vec3fArray of 2) of ``points`` padded by ``pad``, rounded outwards so it truly
-        contains them."""
-        lo = (points.min(axis=0).astype(np.float64) - pad).astype(np.float32)
-        hi = (points.max(axis=0).astype(np.float64) + pad).astype(np.float32)
-        lo, hi = np.nextafter(lo, np.float32(-np.inf)), np.nextafter(hi, np.float32(np.inf))
-        return Vt.Vec3fArray.FromNumpy(np.stack([lo, hi]))
+    def _author_primvars(prim: Usd.Prim, specs: dict, values: dict, t: Usd.TimeCode) -> None:
+        api = UsdGeom.PrimvarsAPI(prim)
+        for name, vt in values.items():
+            pv = api.GetPrimvar(name)
+            if not pv:
+                pv = api.CreatePrimvar(name, specs[name].type_name, UsdGeom.Tokens.vertex)
+                if name in _UNITS:
+                    pv.GetAttr().SetCustomDataByKey("units", _UNITS[name])
+            pv.Set(vt, t)
+
+    # ------------------------------------------------------------------ single-file sink
+    def _open(self) -> None:
+        self._layer, self._stage = self._new_stage(self._path.stem, self._ext)
+        self._define_particles(self._stage)
+        self.write_static_geometry(self._stage)
+
+    def _write(self, frame: int, data: dict) -> None:
+        self._author(self._stage, Usd.TimeCode(frame), data)
+        self._stage.SetStartTimeCode(self._frames[0] if self._frames else frame)
+        self._stage.SetEndTimeCode(frame)
 
     def _check_open(self) -> None:
         if self._closed:
@@ -348,15 +518,7 @@ class UsdCacheWriter:
         return self._stage
 
     # ------------------------------------------------------------------ writing
-    def add_frame(self, frame: int, positions, velocities, ids, **primvars) -> None:
-        """Author one frame at time code ``frame``.
-
-        positions [m] and velocities [m/s]: (N, 3); ids: N unique integers (stable per particle); each
-        keyword argument: a primvar named in the constructor's ``primvars`` with N values (or (N, 3) floats).
-        Bool primvars stay bool, integer ones become int32, floating ones float32. N may change between
-        frames. Raises ValueError (and authors nothing) on any inconsistency.
-        """
-        self._check_open()
+    def _validate_frame(self, frame, positions, velocities, ids, mesh, solid_values, primvars) -> dict:
         if isinstance(frame, (bool, np.bool_)) or not isinstance(frame, (numbers.Integral, np.integer)):
             raise ValueError(f"frame must be an integer, got {frame!r}")
         frame = int(frame)
@@ -387,49 +549,61 @@ class UsdCacheWriter:
                 f"every frame must give the same primvars: first frame gave {sorted(self._specs)}, "
                 f"frame {frame} gave {sorted(primvars)}"
             )
-        arrays: dict[str, np.ndarray] = {}
-        for name, value in primvars.items():
-            arr = np.asarray(value)
-            if arr.shape[:1] != (n,) or arr.ndim > 2 or (arr.ndim == 2 and arr.shape[1] != 3):
-                raise ValueError(f"primvar {name!r} must have shape ({n},) or ({n}, 3), got {arr.shape}")
-            if arr.dtype.kind not in "biuf":
-                raise ValueError(f"primvar {name!r} must be bool, integer or float, got dtype {arr.dtype}")
-            arrays[name] = arr
-        specs = self._specs
-        if specs is None:
-            specs = {name: _PrimvarSpec(name, arr) for name, arr in arrays.items()}
+        arrays = _check_primvar_arrays(primvars, n, "primvar")
+        specs = self._specs or {name: _PrimvarSpec(name, arr) for name, arr in arrays.items()}
         for name, arr in arrays.items():
             width = 1 if arr.ndim == 1 else arr.shape[1]
             if width != specs[name].width:
                 raise ValueError(f"primvar {name!r} changed shape: {specs[name].width} -> {width} components")
         vt_primvars = {name: specs[name].convert(arr) for name, arr in arrays.items()}
 
-        # ---- everything validated: author
-        if self._specs is None:
-            self._specs = specs
-            api = UsdGeom.PrimvarsAPI(self._instancer.GetPrim())
-            for name, spec in specs.items():
-                pv = api.CreatePrimvar(name, spec.type_name, UsdGeom.Tokens.vertex)
-                if name in _UNITS:
-                    pv.GetAttr().SetCustomDataByKey("units", _UNITS[name])
-                self._primvars[name] = pv
-        t = Usd.TimeCode(frame)
-        a = self._attrs
-        a["positions"].Set(Vt.Vec3fArray.FromNumpy(pos), t)
-        a["velocities"].Set(Vt.Vec3fArray.FromNumpy(vel), t)
-        a["protoIndices"].Set(Vt.IntArray.FromNumpy(np.zeros(n, dtype=np.int32)), t)
-        a["ids"].Set(Vt.Int64Array.FromNumpy(id_arr), t)
-        if n:
-            a["extent"].Set(self._padded_extent(pos, self.particle_radius), t)
-        else:
-            # UsdGeom's encoding of an empty bound (what GfRange3f() holds): min = +FLT_MAX, max = -FLT_MAX.
-            big = float(np.finfo(np.float32).max)
-            a["extent"].Set(Vt.Vec3fArray([Gf.Vec3f(big), Gf.Vec3f(-big)]), t)
-        for name, vt in vt_primvars.items():
-            self._primvars[name].Set(vt, t)
-        self._frames.append(frame)
-        self._stage.SetStartTimeCode(self._frames[0])
-        self._stage.SetEndTimeCode(frame)
+        solid_values = dict(solid_values or {})
+        if set(solid_values) != set(self._solid_allowed):
+            raise ValueError(
+                f"frame {frame}: solid_values must give exactly {sorted(self._solid_allowed)}, "
+                f"got {sorted(solid_values)}"
+            )
+        m = 0 if self._solids is None else self._solids.shape[0]
+        solid_arrays = _check_primvar_arrays(solid_values, m, "solid primvar")
+        solid_specs = self._solid_specs or {name: _PrimvarSpec(name, a) for name, a in solid_arrays.items()}
+        vt_solid = {name: solid_specs[name].convert(a) for name, a in solid_arrays.items()}
+
+        if self._mesh and mesh is None:
+            raise ValueError(f"frame {frame}: the writer has mesh=True: give mesh=(points, faces, normals)")
+        if not self._mesh and mesh is not None:
+            raise ValueError(f"frame {frame}: mesh given but the writer was created with mesh=False")
+        mesh_data = _mesh_arrays(mesh, frame) if mesh is not None else None
+        self._specs, self._solid_specs = specs, solid_specs
+        return {
+            "frame": frame,
+            "n": n,
+            "positions": pos,
+            "velocities": vel,
+            "ids": id_arr,
+            "primvars": vt_primvars,
+            "solid": vt_solid,
+            "mesh": mesh_data,
+        }
+
+    def add_frame(self, frame: int, positions, velocities, ids, *, mesh=None, solid_values=None, **primvars) -> None:
+        """Author one frame at time code ``frame``.
+
+        positions [m] and velocities [m/s]: (N, 3); ids: N unique integers (stable per particle); each
+        keyword argument: a primvar named in the constructor's ``primvars`` with N values (or (N, 3) floats).
+        Bool primvars stay bool, integer ones become int32, floating ones float32. N may change between
+        frames. ``solid_values``: {name: (M,) array} for each of ``solid_primvars``; ``mesh``: the frame's
+        surface mesh (``points`` (V, 3) [m], ``faces`` (F, 3) int, ``normals`` (V, 3)) when ``mesh=True``.
+        Raises ValueError (and authors nothing) on any inconsistency.
+        """
+        self._check_open()
+        specs, solid_specs = self._specs, self._solid_specs
+        try:
+            data = self._validate_frame(frame, positions, velocities, ids, mesh, solid_values, primvars)
+        except BaseException:
+            self._specs, self._solid_specs = specs, solid_specs
+            raise
+        self._write(data["frame"], data)
+        self._frames.append(data["frame"])
 
     def close(self) -> pathlib.Path:
         """Export the cache atomically onto ``path`` and return it; a second call just returns the path.
@@ -441,23 +615,9 @@ class UsdCacheWriter:
             return self._path
         if not self._frames:
             raise ValueError(f"no frames were added; not writing {str(self._path)!r}")
-        target = self._path
-        target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = target.with_name(f"{target.stem}.tmp-{os.getpid()}{self._ext}")
-        try:
-            if not self._layer.Export(str(tmp)):
-                raise OSError(f"USD failed to export {str(tmp)!r}")
-            fd = os.open(tmp, os.O_RDONLY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
-            os.replace(tmp, target)
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
+        _export_atomic(self._layer, self._path)
         self._release()
-        return target
+        return self._path
 
     def discard(self) -> None:
         """Drop everything without writing (what an exception inside ``with`` does)."""
@@ -467,9 +627,6 @@ class UsdCacheWriter:
     def _release(self) -> None:
         self._closed = True
         self._stage = None
-        self._instancer = None
-        self._attrs = {}
-        self._primvars = {}
         self._layer = None
 
     def __enter__(self) -> UsdCacheWriter:
@@ -485,4 +642,7 @@ class UsdCacheWriter:
 
     def __repr__(self) -> str:
         state = "closed" if self._closed else "open"
-        return f"UsdCacheWriter({str(self._path)!r}, fps={self.fps}, frames={len(self._frames)}, {state})"
+        return (
+            f"{type(self).__name__}({str(self._path)!r}, fps={self.fps}, frames={len(self._frames)}, "
+            f"geometry={self.geometry!r}, {state})"
+        )

@@ -17,7 +17,7 @@ import pathlib
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom
 
-__all__ = ["validate_cache", "read_frames", "read_metadata", "open_cache_stage"]
+__all__ = ["validate_cache", "read_frames", "read_metadata", "read_mesh", "open_cache_stage", "mesh_edge_problems"]
 
 _MAX_VELOCITY_REPORTS = 5  # frame pairs reported one by one before summarising
 _PER_ELEMENT = (UsdGeom.Tokens.vertex, UsdGeom.Tokens.varying, UsdGeom.Tokens.faceVarying)
@@ -82,19 +82,24 @@ def _array(attr: Usd.Attribute, t: Usd.TimeCode, dtype=None):
     return np.array(value, dtype=dtype)
 
 
-def _find_instancer(stage: Usd.Stage, prim_path=None) -> UsdGeom.PointInstancer:
+def _find_instancer(stage: Usd.Stage, prim_path=None):
+    """The particle prim: a PointInstancer, or a Points prim with time-sampled points (wall points are static)."""
     if prim_path is not None:
-        inst = UsdGeom.PointInstancer.Get(stage, Sdf.Path(str(prim_path)))
-        if not inst:
-            raise ValueError(f"no PointInstancer at {prim_path}")
-        return inst
+        prim = stage.GetPrimAtPath(Sdf.Path(str(prim_path)))
+        if prim and prim.IsA(UsdGeom.PointInstancer):
+            return UsdGeom.PointInstancer(prim)
+        if prim and prim.IsA(UsdGeom.Points):
+            return UsdGeom.Points(prim)
+        raise ValueError(f"no PointInstancer or Points prim at {prim_path}")
     roots = [stage.GetDefaultPrim()] if stage.GetDefaultPrim() else []
     roots.append(stage.GetPseudoRoot())
     for root in roots:
         for prim in Usd.PrimRange(root):
             if prim.IsA(UsdGeom.PointInstancer):
                 return UsdGeom.PointInstancer(prim)
-    raise ValueError("the stage has no PointInstancer")
+            if prim.IsA(UsdGeom.Points) and UsdGeom.Points(prim).GetPointsAttr().GetNumTimeSamples():
+                return UsdGeom.Points(prim)
+    raise ValueError("the stage has no PointInstancer (or time-sampled Points)")
 
 
 # ---------------------------------------------------------------------------------------------------- checks
@@ -331,17 +336,23 @@ def _check_velocities(path, motion, tcps: float, rtol: float, floor: float) -> l
     return problems
 
 
-def _check_points(points: UsdGeom.Points) -> list[str]:
+def _check_points(points: UsdGeom.Points, tcps: float, velocity_rtol, velocity_floor) -> tuple[list, list]:
+    """Structural checks of one Points prim (particles or wall particles); returns (problems, sample times)."""
     path = points.GetPath()
     problems = []
     pts_attr, w_attr = points.GetPointsAttr(), points.GetWidthsAttr()
-    for t in _times([pts_attr, w_attr, points.GetExtentAttr()]):
+    api = UsdGeom.PrimvarsAPI(points.GetPrim())
+    primvars = [pv for pv in api.GetPrimvarsWithValues() if pv.GetInterpolation() in _PER_ELEMENT]
+    per_point = {"ids": points.GetIdsAttr(), "velocities": points.GetVelocitiesAttr()}
+    motion = []
+    for t in _times([pts_attr, w_attr, points.GetExtentAttr(), *per_point.values(), *(p.GetAttr() for p in primvars)]):
         where = f"{path} @ {_time_label(t)}"
         pts = _array(pts_attr, t, np.float64)
         if pts is None:
             problems.append(f"{where}: points not authored")
             continue
         pts = pts.reshape(-1, 3)
+        n = len(pts)
         if not np.isfinite(pts).all():
             problems.append(f"{where}: points contain non-finite values")
             continue
@@ -349,22 +360,113 @@ def _check_points(points: UsdGeom.Points) -> list[str]:
         pad = 0.0
         if widths is not None:
             interp = points.GetWidthsInterpolation()
-            expect = 1 if interp in (UsdGeom.Tokens.constant, UsdGeom.Tokens.uniform) else len(pts)
+            expect = 1 if interp in (UsdGeom.Tokens.constant, UsdGeom.Tokens.uniform) else n
             if len(widths) != expect:
                 problems.append(f"{where}: widths ({interp}) has {len(widths)} values, expected {expect}")
             elif widths.size:
                 pad = 0.5 * float(widths.max())
+        ids = _array(per_point["ids"], t, np.int64)
+        if ids is not None:
+            if len(ids) != n:
+                problems.append(f"{where}: ids has {len(ids)} entries, points {n}")
+                ids = None
+            elif np.unique(ids).size != n:
+                problems.append(f"{where}: ids are not unique")
+                ids = None
+        vel = _array(per_point["velocities"], t, np.float64)
+        if vel is not None:
+            vel = vel.reshape(-1, 3)
+            if len(vel) != n:
+                problems.append(f"{where}: velocities has {len(vel)} entries, points {n}")
+                vel = None
+            elif not np.isfinite(vel).all():
+                problems.append(f"{where}: velocities contain non-finite values")
+                vel = None
+        for pv in primvars:
+            value = pv.ComputeFlattened(t)
+            if value is not None and len(value) != n * max(1, pv.GetElementSize()):
+                problems.append(
+                    f"{where}: {pv.GetName()} ({pv.GetInterpolation()}) has {len(value)} values, expected {n}"
+                )
         extent = points.GetExtentAttr().Get(t) if points.GetExtentAttr().HasAuthoredValue() else None
-        if len(pts) and extent is not None and len(extent) == 2:
+        if n and extent is not None and len(extent) == 2:
             inside, short = _contains(extent, pts.min(axis=0) - pad, pts.max(axis=0) + pad)
             if not inside:
                 problems.append(f"{where}: extent does not contain every point (short by {short:.3g})")
-        elif len(pts) and extent is None:
+        elif n and extent is None:
             problems.append(f"{where}: extent not authored")
-    return problems
+        if not t.IsDefault() and pts_attr.GetNumTimeSamples():
+            motion.append((t.GetValue(), ids, pts, vel, n))
+    if velocity_rtol is not None:
+        problems += _check_velocities(path, motion, tcps, velocity_rtol, velocity_floor)
+    return problems, [float(s) for s in pts_attr.GetTimeSamples()]
 
 
-def validate_cache(path, *, velocity_rtol: float | None = 0.25, velocity_floor: float = 1e-6) -> list[str]:
+def mesh_edge_problems(counts: np.ndarray, indices: np.ndarray) -> str | None:
+    """None when the triangle mesh is closed and consistently oriented (every undirected edge in exactly two
+    faces, once in each direction); else a description of the first kind of fault found."""
+    counts = np.asarray(counts).reshape(-1)
+    if counts.size and not (counts == 3).all():
+        return "not all faces are triangles"
+    tri = np.asarray(indices, dtype=np.int64).reshape(-1, 3)
+    if not len(tri):
+        return None
+    directed = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])
+    key = np.sort(directed, axis=1)
+    _, inverse, counts_u = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    if (counts_u != 2).any():
+        bad = int((counts_u != 2).sum())
+        return f"{bad} edges are not shared by exactly two faces (the surface is not closed or not manifold)"
+    forward = directed[:, 0] < directed[:, 1]
+    if (np.bincount(inverse.reshape(-1), weights=forward, minlength=len(counts_u)) != 1).any():
+        return "faces are not consistently oriented (an edge is used twice in the same direction)"
+    return None
+
+
+def _check_mesh(mesh: UsdGeom.Mesh, closed: bool) -> tuple[list, list]:
+    """Array consistency of a (time-sampled) triangle mesh; with ``closed``, also watertightness."""
+    path = mesh.GetPath()
+    problems = []
+    attrs = [mesh.GetPointsAttr(), mesh.GetFaceVertexCountsAttr(), mesh.GetFaceVertexIndicesAttr()]
+    for t in _times([*attrs, mesh.GetNormalsAttr(), mesh.GetExtentAttr()]):
+        where = f"{path} @ {_time_label(t)}"
+        pts = _array(attrs[0], t, np.float64)
+        counts = _array(attrs[1], t, np.int64)
+        idx = _array(attrs[2], t, np.int64)
+        if pts is None or counts is None or idx is None:
+            problems.append(f"{where}: points, faceVertexCounts and faceVertexIndices must all be authored")
+            continue
+        pts = pts.reshape(-1, 3)
+        if int(counts.sum()) != len(idx):
+            problems.append(f"{where}: faceVertexCounts sum to {int(counts.sum())} but there are {len(idx)} indices")
+            continue
+        if len(idx) and (idx.min() < 0 or idx.max() >= len(pts)):
+            problems.append(f"{where}: faceVertexIndices outside [0, {len(pts)})")
+            continue
+        normals = _array(mesh.GetNormalsAttr(), t, np.float64)
+        if normals is not None:
+            interp = mesh.GetNormalsInterpolation()
+            expect = {"vertex": len(pts), "varying": len(pts), "faceVarying": len(idx), "uniform": len(counts)}
+            if interp in expect and len(normals) != expect[interp]:
+                problems.append(f"{where}: normals ({interp}) has {len(normals)} values, expected {expect[interp]}")
+        extent = mesh.GetExtentAttr().Get(t) if mesh.GetExtentAttr().HasAuthoredValue() else None
+        if len(pts):
+            if extent is None or len(extent) != 2:
+                problems.append(f"{where}: extent not authored")
+            else:
+                inside, short = _contains(extent, pts.min(axis=0), pts.max(axis=0))
+                if not inside:
+                    problems.append(f"{where}: extent does not contain every point (short by {short:.3g})")
+        if closed and len(idx):
+            fault = mesh_edge_problems(counts, idx)
+            if fault:
+                problems.append(f"{where}: {fault}")
+    return problems, [float(s) for s in attrs[0].GetTimeSamples()]
+
+
+def validate_cache(
+    path, *, velocity_rtol: float | None = 0.25, velocity_floor: float = 1e-6, mesh_closed: bool = True
+) -> list[str]:
     """Return a list of problems with the cache at ``path`` (empty: fine).
 
     Runs all registered UsdValidation validators (each error or warning becomes one entry, with its
@@ -394,39 +496,48 @@ def validate_cache(path, *, velocity_rtol: float | None = 0.25, velocity_floor: 
     problems += _stage_metadata(stage)
     tcps = stage.GetTimeCodesPerSecond()
     all_times: list[float] = []
-    n_instancers = 0
+    n_particles = 0
     for prim in stage.Traverse():
         if prim.IsA(UsdGeom.PointInstancer):
-            n_instancers += 1
+            n_particles += 1
             found, times = _check_instancer(UsdGeom.PointInstancer(prim), tcps, velocity_rtol, velocity_floor)
-            problems += found
-            all_times += times
         elif prim.IsA(UsdGeom.Points):
-            problems += _check_points(UsdGeom.Points(prim))
-    if n_instancers == 0:
-        problems.append("stage: no PointInstancer found")
+            points = UsdGeom.Points(prim)
+            moving = points.GetPointsAttr().GetNumTimeSamples() > 0
+            n_particles += moving
+            found, times = _check_points(points, tcps, velocity_rtol if moving else None, velocity_floor)
+        elif prim.IsA(UsdGeom.Mesh):
+            found, times = _check_mesh(UsdGeom.Mesh(prim), mesh_closed)
+        else:
+            continue
+        problems += found
+        all_times += times
+    if n_particles == 0:
+        problems.append("stage: no PointInstancer (or time-sampled Points) found")
     problems += _check_time_range(stage, all_times)
     return problems
 
 
 # ---------------------------------------------------------------------------------------------------- readers
 def read_frames(path, prim_path=None) -> list[dict]:
-    """Per-frame numpy data of the PointInstancer at ``prim_path`` (default: the first one found).
+    """Per-frame numpy data of the particle prim at ``prim_path`` (default: the first PointInstancer, or
+    time-sampled Points prim, found). Works on single-file caches and on value-clip shots alike.
 
     Each dict has ``frame`` (int when integral), ``positions`` (N, 3) float32, ``velocities`` (N, 3)
-    float32 or None, ``ids`` (N,) int64 or None, ``proto_indices`` (N,) int32, ``extent`` (2, 3) float32
-    or None, and ``primvars``: name (without the ``primvars:`` prefix) -> flattened numpy array.
+    float32 or None, ``ids`` (N,) int64 or None, ``proto_indices`` (N,) int32 (None for Points), ``extent``
+    (2, 3) float32 or None, and ``primvars``: name (without the ``primvars:`` prefix) -> flattened numpy array.
     """
     stage = open_cache_stage(path)
     inst = _find_instancer(stage, prim_path)
-    pos_attr = inst.GetPositionsAttr()
+    is_points = isinstance(inst, UsdGeom.Points)
+    pos_attr = inst.GetPointsAttr() if is_points else inst.GetPositionsAttr()
     primvars = UsdGeom.PrimvarsAPI(inst.GetPrim()).GetPrimvarsWithValues()
     frames = []
     for t in _times([pos_attr]):
         pos = _array(pos_attr, t, np.float32)
         vel = _array(inst.GetVelocitiesAttr(), t, np.float32)
         ext = _array(inst.GetExtentAttr(), t, np.float32)
-        proto = _array(inst.GetProtoIndicesAttr(), t, np.int32)
+        proto = None if is_points else _array(inst.GetProtoIndicesAttr(), t, np.int32)
         pvs = {}
         for pv in primvars:
             value = pv.ComputeFlattened(t)
@@ -460,4 +571,22 @@ def read_metadata(path) -> dict:
         "endTimeCode": stage.GetEndTimeCode(),
         "defaultPrim": root.defaultPrim,
         "customLayerData": _native(dict(root.customLayerData)),
+    }
+
+
+def read_mesh(path, frame, prim_path="/Sim/Surface") -> dict:
+    """The surface mesh at time code ``frame``: ``points`` (V, 3) float32, ``faces`` (F, 3) int32, ``normals``
+    (V, 3) float32 or None."""
+    stage = open_cache_stage(path)
+    mesh = UsdGeom.Mesh.Get(stage, Sdf.Path(str(prim_path)))
+    if not mesh:
+        raise ValueError(f"no Mesh at {prim_path}")
+    t = Usd.TimeCode(frame)
+    pts = _array(mesh.GetPointsAttr(), t, np.float32)
+    idx = _array(mesh.GetFaceVertexIndicesAttr(), t, np.int32)
+    nrm = _array(mesh.GetNormalsAttr(), t, np.float32)
+    return {
+        "points": np.zeros((0, 3), np.float32) if pts is None else pts.reshape(-1, 3),
+        "faces": np.zeros((0, 3), np.int32) if idx is None else idx.reshape(-1, 3),
+        "normals": None if nrm is None else nrm.reshape(-1, 3),
     }
