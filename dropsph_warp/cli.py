@@ -1,4 +1,4 @@
-"""Command-line interface: ``dropsph check | run | plan``.
+"""Command-line interface: ``dropsph check | run | plan | wedge``.
 
 Input problems (bad scene files, bad ``--set``, missing files) are printed as one line,
 ``dropsph: error: <message>``, on stderr with exit status 2 and no traceback; argparse usage errors also
@@ -85,7 +85,64 @@ def build_parser() -> argparse.ArgumentParser:
     p_plan = sub.add_parser("plan", help="describe what a run of the scene would do")
     p_plan.add_argument("scene", metavar="SCENE.toml", help="scene file")
     add_set(p_plan)
+
+    p_wedge = sub.add_parser(
+        "wedge",
+        help="run the cross product of --vary values, each variant a normal run in its own folder",
+        description="Each variant is a normal run (USD cache, metrics JSON) in OUT/<variant>/; finished variants "
+        "are skipped on a re-run; OUT/wedges.usda switches between them with a USD variant set; "
+        "OUT/wedge_summary.{md,json,png} compare their metrics.",
+    )
+    p_wedge.add_argument("scene", metavar="SCENE.toml", help="scene file")
+    p_wedge.add_argument(
+        "--vary",
+        dest="varies",
+        action="append",
+        required=True,
+        metavar="KEY=V1,V2,...",
+        help="values of one scene key (the keys of --set; values are TOML, comma-separated), e.g. --vary "
+        '"fluid.0.velocity=[0.0,-0.5],[0.0,-1.0]"; repeatable: the wedge is the cross product',
+    )
+    p_wedge.add_argument(
+        "--executor",
+        choices=("local", "dask"),
+        default="local",
+        help="local: a process pool on this machine (default); dask: Dask distributed",
+    )
+    p_wedge.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="address of a running Dask scheduler (tcp://host:8786); without it --executor dask "
+        "starts a LocalCluster here",
+    )
+    p_wedge.add_argument("--out", metavar="DIR", default=None, help="output folder (default: out/<scene name>_wedge)")
+    p_wedge.add_argument(
+        "--workers",
+        type=_worker_count,
+        default=None,
+        help="number of workers (default: one per visible GPU, else one per CPU core)",
+    )
+    p_wedge.add_argument(
+        "--device",
+        choices=("cpu", "cuda"),
+        default=None,
+        help="cpu: every variant on the CPU; cuda: require GPUs (default: GPUs when available)",
+    )
+    p_wedge.add_argument("--frames", type=_positive_int, default=None, help="number of frames (overrides output)")
+    add_set(p_wedge)
+    p_wedge.add_argument("--quiet", action="store_true", help="print only the summary table")
     return parser
+
+
+def _worker_count(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"invalid worker count {text!r}: must be a whole number >= 1")
+    return n
 
 
 def _default_scene_text() -> tuple[str, str, Path | None]:
@@ -227,7 +284,40 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-_COMMANDS = {"check": _cmd_check, "run": _cmd_run, "plan": _cmd_plan}
+def _cmd_wedge(args: argparse.Namespace) -> int:
+    from .wedge.variants import plan_wedge
+
+    if args.scheduler is not None and args.executor != "dask":
+        raise InputError(f"--scheduler {args.scheduler}: only with --executor dask")
+    overrides: list = list(args.overrides)
+    if args.frames is not None:
+        overrides.append(("output.frames", args.frames, "--frames"))
+    base = _load(args.scene, overrides)
+    out = Path(args.out) if args.out is not None else Path("out") / f"{base.name}_wedge"
+    variants = plan_wedge(args.scene, args.varies, out, overrides)  # every variant validated before any runs
+    from .wedge.run import run_wedge
+
+    log = None if args.quiet else (lambda msg: print(msg, flush=True))
+    if log:
+        log(f"wedge of {base.name}: {len(variants)} variants -> {out}")
+    result = run_wedge(
+        variants, out, args.executor, scheduler=args.scheduler, workers=args.workers, device=args.device, log=log
+    )
+    print(result.summary_md.read_text(encoding="utf-8"), end="")
+    print(f"\n  wedge stage: {result.stage_path or '(none: no variant finished)'}")
+    print(f"  summary:     {result.summary_md}, {result.summary_json}" + (f", {result.plot}" if result.plot else ""))
+    for problem in result.stage_problems:
+        print(f"{PROG}: wedges.usda: {problem}", file=sys.stderr)
+    failed = result.failed
+    if failed:
+        print(
+            f"{PROG}: {len(failed)} of {len(variants)} variants failed: {', '.join(r['name'] for r in failed)}",
+            file=sys.stderr,
+        )
+    return EXIT_RUNTIME if failed or result.stage_problems else EXIT_OK
+
+
+_COMMANDS = {"check": _cmd_check, "run": _cmd_run, "plan": _cmd_plan, "wedge": _cmd_wedge}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
