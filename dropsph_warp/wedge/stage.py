@@ -106,16 +106,21 @@ def _layer_files(prim: Usd.Prim) -> set[str]:
     return files
 
 
-def _instancer_summary(prim: Usd.Prim) -> list[tuple]:
-    """(relative path, time samples, point count at the last sample) of each PointInstancer below ``prim``."""
+def _particles_summary(prim: Usd.Prim) -> list[tuple]:
+    """(relative path, time samples, point count at the last sample) of each particle prim below ``prim``
+    (``PointInstancer`` positions or ``Points`` points, whichever ``output.geometry`` wrote)."""
     out = []
     base = prim.GetPath()
     for p in Usd.PrimRange(prim):
         if p.IsA(UsdGeom.PointInstancer):
             attr = UsdGeom.PointInstancer(p).GetPositionsAttr()
-            times = attr.GetTimeSamples()
-            last = attr.Get(times[-1]) if times else attr.Get()
-            out.append((str(p.GetPath().MakeRelativePath(base)), tuple(times), len(last) if last is not None else 0))
+        elif p.IsA(UsdGeom.Points):
+            attr = UsdGeom.Points(p).GetPointsAttr()
+        else:
+            continue
+        times = attr.GetTimeSamples()
+        last = attr.Get(times[-1]) if times else attr.Get()
+        out.append((str(p.GetPath().MakeRelativePath(base)), tuple(times), len(last) if last is not None else 0))
     return out
 
 
@@ -125,7 +130,7 @@ def validate_wedge_stage(path: str | Path, expected: Mapping[str, str | Path] | 
     For every variant of the ``wedge`` set (and, with ``expected`` {variant: cache path}, exactly those
     variants): select it in the session layer, run UsdValidation and the stage-metadata checks, check that
     the composed prim draws its opinions from that cache (and from no other variant's cache) and that its
-    PointInstancer has the cache's own time samples and point count.
+    particle prims have the cache's own time samples and point counts.
     """
     from ..io.usd_checks import _stage_metadata, _usd_validation, open_cache_stage
 
@@ -173,9 +178,9 @@ def validate_wedge_stage(path: str | Path, expected: Mapping[str, str | Path] | 
         others = sorted(files & (set(caches.values()) - {cache}))
         if others:
             problems.append(f"{where}: the composed {PRIM_PATH} also draws from {others}")
-        composed = _instancer_summary(prim)
+        composed = _particles_summary(prim)
         own_stage = open_cache_stage(cache)
-        own = _instancer_summary(own_stage.GetDefaultPrim())
+        own = _particles_summary(own_stage.GetDefaultPrim())
         tscale = stage.GetTimeCodesPerSecond() / own_stage.GetTimeCodesPerSecond()
         own = [(p, tuple(t * tscale for t in ts), n) for p, ts, n in own]
         same = len(composed) == len(own) and all(
@@ -186,9 +191,9 @@ def validate_wedge_stage(path: str | Path, expected: Mapping[str, str | Path] | 
             for a, b in zip(composed, own, strict=False)
         )
         if not composed:
-            problems.append(f"{where}: the composed {PRIM_PATH} has no PointInstancer")
+            problems.append(f"{where}: the composed {PRIM_PATH} has no particles (PointInstancer or Points)")
         elif not same:
-            problems.append(f"{where}: the composed instancers {composed} differ from the cache's own {own}")
+            problems.append(f"{where}: the composed particle prims {composed} differ from the cache's own {own}")
         data = prim.GetCustomDataByKey("dropsph:wedge")
         if not isinstance(data, dict):
             problems.append(f"{where}: customData dropsph:wedge (the varied values) is missing")
