@@ -267,10 +267,21 @@ def _cmd_run(args: argparse.Namespace) -> int:
     print(
         f"{spec.name}: {result.frames} frames, {result.steps} steps, {result.simulated_time * 1e3:.2f} ms simulated "
         f"in {result.wall_time:.1f} s on {result.device} ({result.steps_per_second:.1f} steps/s, "
-        f"mean PPE iterations {result.ppe_iterations_mean:.1f}); removed {result.removed_particles} particles\n"
+        f"mean PPE iterations {result.ppe_iterations_mean:.1f}); {result.removed_particles} particles left the domain"
+        f"{_guard_summary(result)}\n"
         f"  USD cache: {result.usd_path}\n  metrics:   {result.metrics_path}"
     )
     return EXIT_OK
+
+
+def _guard_summary(result) -> str:
+    """What the guards did, appended to the run summary when they did anything."""
+    parts = []
+    if result.initial_overlap_removed:
+        parts.append(f"{result.initial_overlap_removed} overlapping particles dropped at the start")
+    if result.step_retries:
+        parts.append(f"{result.step_retries} step retries")
+    return "".join(f"; {p}" for p in parts)
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:

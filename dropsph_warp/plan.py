@@ -68,6 +68,14 @@ def step_plan(spec: SceneSpec) -> list[PlanStage]:
     stages.append(PlanStage("integrate", ("integrate_positions",), "x = x + dt u, wall guard"))
     if spec.numerics.shifting > 0.0:
         stages.append(PlanStage("shifting", ("apply_shifting",), f"Lind 2012, A = {spec.numerics.shifting:g}"))
+    if spec.numerics.step_retries > 0:
+        stages.append(
+            PlanStage(
+                "step_guard",
+                ("compute_state_check",),
+                f"reject and retry (up to {spec.numerics.step_retries}x at half dt): PPE, NaN, velocity jump",
+            )
+        )
     return stages
 
 

@@ -22,6 +22,8 @@ class RunResult:
     ppe_iterations_mean: float
     removed_particles: int
     device: str
+    step_retries: int = 0
+    initial_overlap_removed: int = 0
 
     @property
     def steps_per_second(self) -> float:
@@ -124,9 +126,15 @@ def run_scene(spec: SceneSpec, device: str | None = None, progress: bool = True,
         ppe_iterations_mean=sim.ppe_iterations_total / max(sim.steps, 1),
         removed_particles=sim.removed_count,
         device=sim.device,
+        step_retries=sim.guard.counters.retries if sim.guard is not None else 0,
+        initial_overlap_removed=sim.initial_overlap_removed,
     )
 
 
 def _write_frame(sim, writer, recorder, frame_output) -> None:
     x, v = frame_output.write(writer, sim)
-    recorder.record(sim.time, x, v, sim.free_surface())
+    d = recorder.record(sim.time, x, v, sim.free_surface())
+    # what the guards did so far (cumulative): particles that left the domain, dropped overlaps, step retries
+    d["removed_particles"] = sim.removed_count
+    d["initial_overlap_removed"] = sim.initial_overlap_removed
+    d["step_guard"] = sim.guard.state_dict() if sim.guard is not None else None

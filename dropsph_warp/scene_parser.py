@@ -247,6 +247,8 @@ _NUMERICS = {
     "free_surface_threshold": _Field(_Num("a number in (0, 1) (exclusive)", gt=0.0, lt=1.0)),
     "curvature_weight": _Field(_Num("a number in [0, 10] (weight of Akinci's curvature term)", ge=0.0, le=10.0)),
     "zero_virial_cohesion": _Field(_Bool("a boolean (Akinci cohesion with the repulsive core that zeroes its virial)")),
+    "step_retries": _Field(_Num("a whole number in [0, 20] (0: no step guard)", ge=0, le=20, integer=True)),
+    "initial_overlap": _Field(_Str("one of", choices=("error", "remove"))),
 }
 _OUTPUT = {
     "fps": _Field(_Num("a positive number of frames per second", gt=0.0)),
@@ -896,13 +898,16 @@ class _Parser:
                         )
             # Clear of the solids? (checked before the domain: a body poking through a floor plane is
             # better reported as overlapping the plane)
+            # (numerics.initial_overlap = "remove" allows overlaps: the model drops the overlapping particles)
+            overlap_ok = numerics.initial_overlap == "remove"
             for j, s in enumerate(solids):
                 gap = _fluid_solid_gap(f, s, d)
-                if gap < -eps:
+                if gap < -eps and not overlap_ok:
                     self.fail(
                         ("fluid", i, key),
                         f"{self._describe_body('fluid', i, f)} overlaps {self._describe_body('solid', j, s)} "
-                        f"by {_g(-gap)} m; fluid must start outside solids (touching is allowed)",
+                        f"by {_g(-gap)} m; fluid must start outside solids (touching is allowed; "
+                        'numerics.initial_overlap = "remove" drops the overlapping particles instead)',
                         related=self.keys(f"fluid[{i}]", f"solid[{j}]"),
                     )
             # Inside the domain?
@@ -919,11 +924,12 @@ class _Parser:
             # Clear of the earlier fluids?
             for j in range(i):
                 gap = _fluid_fluid_gap(fluids[j], f, d)
-                if gap < -eps:
+                if gap < -eps and not overlap_ok:
                     self.fail(
                         ("fluid", i, key),
                         f"{self._describe_body('fluid', i, f)} overlaps {self._describe_body('fluid', j, fluids[j])} "
-                        f"by {_g(-gap)} m; fluid bodies must not overlap (touching is allowed)",
+                        f"by {_g(-gap)} m; fluid bodies must not overlap (touching is allowed; "
+                        'numerics.initial_overlap = "remove" drops the overlapping particles instead)',
                         related=self.keys(f"fluid[{i}]", f"fluid[{j}]"),
                     )
 

@@ -12,7 +12,10 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .model import Model, build_model
+from .errors import InputError
+from .guards import BACKOFF, StepGuard, find_initial_overlaps, nonfinite_message
+from .model import Model, build_model, make_params
+from .resources import check_memory
 from .solver import SimulationError, Solver, StepInfo
 from .spec import SceneSpec
 
@@ -22,14 +25,21 @@ class Simulation:
 
     Attributes: ``time`` [s] simulated so far, ``frame`` (frames completed), ``steps`` taken,
     ``last_step`` (:class:`~dropsph_warp.solver.StepInfo` of the latest step), ``removed_count``
-    (fluid particles removed after leaving the domain).
+    (fluid particles removed after leaving the domain), ``initial_overlap_removed`` (fluid particles
+    dropped before the first step because they overlapped, ``numerics.initial_overlap = "remove"``),
+    ``guard`` (the :class:`~dropsph_warp.guards.StepGuard` with its retry counters; None when
+    ``numerics.step_retries = 0``).
     """
 
     def __init__(self, spec: SceneSpec, device: str | None = None, record_launches: bool = False):
         wp.init()
         self.spec = spec
+        check_memory(spec, wp.get_device(device))  # refuse before allocating what cannot fit
         self.model: Model = build_model(spec, device)
+        self.initial_overlap_removed = self._resolve_initial_overlaps()
         self.solver = Solver(self.model, record_launches=record_launches)
+        retries = spec.numerics.step_retries
+        self.guard: StepGuard | None = StepGuard(self.model, retries) if retries > 0 else None
         self._state = self.model.state()
         self._next = self.model.state()
         self.time = 0.0
@@ -60,15 +70,45 @@ class Simulation:
         Raises :class:`~dropsph_warp.solver.SimulationError` naming the step and time when the state
         turns non-finite or the time step collapses; the state before the failed step is kept.
         """
-        try:
-            info = self.solver.step(self._state, self._next, dt, dt_cap)
-        except SimulationError as exc:
-            raise SimulationError(f"step {self.steps + 1} at t = {self.time:.6g} s: {exc}") from None
+        if self.guard is None:
+            info = self._solve(dt, dt_cap, 1.0)
+        else:
+            info = self._guarded_step(dt, dt_cap)
         self._state, self._next = self._next, self._state
         self.time += info.dt
         self.steps += 1
         self.last_step = info
         self.ppe_iterations_total += info.ppe_iterations
+        return info
+
+    def _solve(self, dt, dt_cap, dt_scale) -> StepInfo:
+        try:
+            return self.solver.step(self._state, self._next, dt, dt_cap, dt_scale)
+        except SimulationError as exc:
+            raise SimulationError(f"step {self.steps + 1} at t = {self.time:.6g} s: {exc}") from None
+
+    def _guarded_step(self, dt, dt_cap) -> StepInfo:
+        """Solve into ``_next``; on a rejected result retry from the untouched ``_state`` at BACKOFF x dt."""
+        guard = self.guard
+        guard.save(self.solver)
+        scale = guard.scale
+        for attempt in range(guard.retries + 1):
+            info = self._solve(None if dt is None else dt * scale, dt_cap, scale if dt is None else 1.0)
+            reason, _ = guard.check(self._next, info, self.solver.launched)
+            if reason is None:
+                guard.accept(scale)
+                return info
+            if attempt == guard.retries:
+                break
+            guard.reject(reason)
+            guard.restore(self.solver)
+            scale *= BACKOFF
+        if reason == "non_finite":
+            raise SimulationError(
+                f"step {self.steps + 1} at t = {self.time:.6g} s: {nonfinite_message(self._next, self.model)} "
+                f"(also after {guard.retries} retries down to dt = {info.dt:.3e} s)"
+            )
+        guard.accept(scale, failing=reason)
         return info
 
     def advance(self, duration: float, callback=None) -> int:
@@ -90,6 +130,28 @@ class Simulation:
         self.frame += 1
         return steps
 
+    def _resolve_initial_overlaps(self) -> int:
+        """Report (``numerics.initial_overlap = "error"``: an InputError) or drop overlapping fluid particles."""
+        m = self.model
+        report = find_initial_overlaps(m)
+        if report.count == 0:
+            return 0
+        dx = self.spec.numerics.particle_spacing
+        if self.spec.numerics.initial_overlap == "error":
+            where = self.spec.source if self.spec.source is not None else self.spec.name
+            raise InputError(
+                f'{where}: numerics.initial_overlap = "error": {report.describe(m.particle_ids, dx)}, closest '
+                f"{report.closest:.3g} m = {report.closest / dx:.2f} dx; move the bodies apart or set "
+                'numerics.initial_overlap = "remove" to drop those particles before the first step'
+            )
+        keep = ~report.mask
+        m.initial_fluid_x = m.initial_fluid_x[keep]
+        m.initial_fluid_v = m.initial_fluid_v[keep]
+        m.particle_ids = m.particle_ids[keep]
+        m.fluid_count = int(keep.sum())
+        m.params = make_params(self.spec, m.fluid_count)
+        return report.count
+
     def remove_escaped(self) -> int:
         """Remove fluid particles outside the domain (counted in ``removed_count``). Returns how many."""
         x = self.positions()
@@ -105,8 +167,6 @@ class Simulation:
         return removed
 
     def _keep_fluid(self, keep: np.ndarray) -> None:
-        from .model import make_params
-
         m = self.model
         st = self._state
         fx = st.particle_x.numpy()[: m.fluid_count][keep]
@@ -133,6 +193,67 @@ class Simulation:
         if v.shape != (self.model.fluid_count, 3) or not np.isfinite(v).all():
             raise ValueError(f"velocities must be finite with shape ({self.model.fluid_count}, 3), got {v.shape}")
         self._state.particle_v.assign(v)
+
+    # -- checkpoints ----------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """Everything needed to continue this run exactly: numpy arrays and plain values (see
+        :mod:`dropsph_warp.checkpoint`)."""
+        n = self.model.fluid_count
+        st = self._state
+        out = {
+            "x": st.particle_x.numpy()[:n].copy(),
+            "v": st.particle_v.numpy().copy(),
+            "rho": st.particle_density.numpy().copy(),
+            "p": st.particle_pressure.numpy().copy(),
+            "fs": st.particle_free_surface.numpy().copy(),
+            "ids": self.model.particle_ids.copy(),
+            "solver_allocated_for": int(self.solver.allocated_for),
+            "time": self.time,
+            "frame": self.frame,
+            "steps": self.steps,
+            "removed_count": self.removed_count,
+            "initial_overlap_removed": self.initial_overlap_removed,
+            "ppe_iterations_total": self.ppe_iterations_total,
+            "last_step": None if self.last_step is None else dict(vars(self.last_step)),
+            "guard": None if self.guard is None else self.guard.state_dict(),
+        }
+        for name, arr in self.solver.persistent_arrays().items():
+            out[f"solver_{name}"] = arr.numpy().copy()
+        return out
+
+    def load_state_dict(self, d: dict) -> None:
+        """Continue from :meth:`state_dict` output (of a Simulation of the same scene)."""
+        m = self.model
+        n = len(d["ids"])
+        m.fluid_count = n
+        m.particle_ids = np.asarray(d["ids"], dtype=np.int64).copy()
+        m.params = make_params(self.spec, n)
+        m.initial_fluid_x = np.asarray(d["x"], dtype=np.float64)
+        m.initial_fluid_v = np.asarray(d["v"], dtype=np.float64)
+        self._state = m.state()
+        self._next = m.state()
+        st = self._state
+        # the float32 arrays go back verbatim (initial_fluid_x is float64 only for model.state())
+        x = st.particle_x.numpy()
+        x[:n] = d["x"]
+        st.particle_x.assign(x)
+        st.particle_v.assign(np.asarray(d["v"], dtype=np.float32))
+        st.particle_density.assign(np.asarray(d["rho"], dtype=np.float32))
+        st.particle_pressure.assign(np.asarray(d["p"], dtype=np.float32))
+        st.particle_free_surface.assign(np.asarray(d["fs"], dtype=np.int32))
+        # the solver reallocates (zeroed) scratch when the count changes: restore the size it had, then its lags
+        self.solver._allocate(int(d["solver_allocated_for"]))
+        for name, arr in self.solver.persistent_arrays().items():
+            arr.assign(np.asarray(d[f"solver_{name}"]))
+        self.time = float(d["time"])
+        self.frame = int(d["frame"])
+        self.steps = int(d["steps"])
+        self.removed_count = int(d["removed_count"])
+        self.initial_overlap_removed = int(d["initial_overlap_removed"])
+        self.ppe_iterations_total = int(d["ppe_iterations_total"])
+        self.last_step = None if d.get("last_step") is None else StepInfo(**d["last_step"])
+        if self.guard is not None and d.get("guard") is not None:
+            self.guard.load_state_dict(d["guard"])
 
     # -- reading back ---------------------------------------------------------------------------
     @property

@@ -101,10 +101,18 @@ class Solver:
         return min(limits)
 
     # -- the step -------------------------------------------------------------------------------
-    def step(self, state_in: State, state_out: State, dt: float | None = None, dt_cap: float = math.inf) -> StepInfo:
-        """Advance ``state_in`` by one step into ``state_out``.
+    def step(
+        self,
+        state_in: State,
+        state_out: State,
+        dt: float | None = None,
+        dt_cap: float = math.inf,
+        dt_scale: float = 1.0,
+    ) -> StepInfo:
+        """Advance ``state_in`` by one step into ``state_out``; ``state_in`` is only read (a step can be retried).
 
-        dt: step [s], or None for the adaptive one (never above ``dt_cap`` [s], used to land on frames).
+        dt: step [s], or None for the adaptive one times ``dt_scale`` (a retry's back-off, in (0, 1]), never
+        above ``dt_cap`` [s] (used to land on frames).
         """
         model = self.model
         n = model.fluid_count
@@ -159,7 +167,7 @@ class Solver:
             raise SimulationError(self._nonfinite_message(state_in))
         dt_adaptive = self.time_step_limit(max_speed, max_acc)
         if dt is None:
-            dt = dt_adaptive
+            dt = dt_scale * dt_adaptive
             if dt < self.spec.numerics.dt_min:
                 raise SimulationError(
                     f"time step {dt:.3e} s fell below numerics.dt_min = {self.spec.numerics.dt_min:.3e} s "
@@ -240,6 +248,13 @@ class Solver:
         guard_hits = int(self.counters.numpy()[1])
         return StepInfo(dt, result.iterations, result.residual, result.converged, max_speed, guard_hits)
 
+    def persistent_arrays(self) -> dict[str, wp.array]:
+        """Scratch arrays a step reads from the previous one (lagged fields) and overwrites: what a retried
+        step must restore and a checkpoint must store, besides the :class:`State`. ``grad_p``: the previous
+        step's pressure gradient [Pa/m], shape [fluid_count] (lagged wall tangential gradient and truncation
+        correction)."""
+        return {"grad_p": self.grad_p}
+
     def _surface_pressure(self, ctx: StepContext):
         """(Dirichlet values, flag) for the free-surface rows: a term's Laplace pressure, or none (p = 0)."""
         values = ctx.buffers.get("surface_pressure")
@@ -261,7 +276,9 @@ class Solver:
         own = np.nonzero(~(np.isfinite(x).all(axis=1) & np.isfinite(v).all(axis=1)))[0]
         what = "position or velocity"
         if len(own) == 0:
-            own = np.nonzero(~np.isfinite(self.acc.numpy()).all(axis=1))[0]
+            # |a| as the kernel computes it (float32): finite components can overflow the length
+            with np.errstate(over="ignore", invalid="ignore"):
+                own = np.nonzero(~np.isfinite(np.linalg.norm(self.acc.numpy()[:n], axis=1)))[0]
             what = "acceleration"
         ids = self.model.particle_ids[own[:10]].tolist()
         return f"non-finite {what} in {len(own)} particle(s); first ids {ids}"

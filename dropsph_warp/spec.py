@@ -92,6 +92,11 @@ class NumericsSpec:
     fraction of the dimension [-]; None picks 0.8 in 2D and 0.87 in 3D (wall particles count as
     neighbours, so a liquid corner against a wall has div r ~ 0.75 d and must still be flagged).
     curvature_weight: weight w of Akinci's curvature term relative to cohesion (1 = as published) [-].
+    step_retries: how often a rejected step (unconverged PPE, non-finite output, velocity jump) is retried
+    from its input at half the dt (0 switches the step guard off; see :mod:`dropsph_warp.guards`).
+    initial_overlap: ``"error"`` (fluid bodies overlapping solids or each other, and fluid particles closer
+    than dx/2 to another particle at the start, are input errors) or ``"remove"`` (such bodies are allowed
+    and the overlapping fluid particles are removed before the first step, and reported).
     """
 
     particle_spacing: float
@@ -111,6 +116,8 @@ class NumericsSpec:
     free_surface_threshold: float | None = None
     curvature_weight: float = 1.0
     zero_virial_cohesion: bool = True
+    step_retries: int = 4
+    initial_overlap: str = "error"
 
 
 #: ``output.layout``: one USD file, or one file per frame stitched with value clips into a shot file.

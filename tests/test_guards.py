@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from conftest import SCENES
 
 import dropsph_warp as dw
+from dropsph_warp.errors import InputError
 
 
 def _sim():
@@ -63,3 +66,140 @@ def test_a_stopped_run_keeps_its_completed_frames(tmp_path, monkeypatch):
     assert validate_cache(out, velocity_rtol=None) == []
     assert [f["frame"] for f in read_frames(out)] == [0, 1, 2]
     assert out.with_name("stopped.metrics.json").exists()
+
+
+# -- the step guard: reject, restore, retry ------------------------------------------------------------------------
+
+
+def _guarded(*overrides, retries=2):
+    return dw.Simulation.from_scene(
+        SCENES / "droplet_on_plate.toml",
+        device="cpu",
+        overrides=["numerics.particle_spacing=5e-4", f"numerics.step_retries={retries}", *overrides],
+    )
+
+
+def test_unconverged_ppe_is_retried_from_the_untouched_input_state():
+    """Two retries at half dt each, then the third attempt is accepted and counted; it equals, bit for bit, a
+    plain step of that dt from the same state (the input state and the lagged gradient were restored)."""
+    a, b = _guarded(retries=2), _guarded(retries=0)
+    for _ in range(2):  # converged steps: both runs take the same adaptive steps
+        assert a.step().dt == b.step().dt
+    assert a.guard.counters.retries == 0
+    for sim in (a, b):
+        sim.solver.pressure_solver.max_iterations = 1  # the PPE cannot converge in one CG iteration
+    info = a.step()
+    assert a.guard.counters.rejected["ppe_not_converged"] == 2
+    assert a.guard.counters.accepted_failing["ppe_not_converged"] == 1
+    b.step(dt=info.dt)
+    assert np.array_equal(a.positions(), b.positions())
+    assert np.array_equal(a.pressure(), b.pressure())
+    assert a.steps == b.steps == 3 and a.time == b.time
+    assert a.guard.scale == 0.25 * 1.25  # the controller keeps the backed-off dt and grows it back
+
+
+def test_forced_dt_ten_times_the_cfl_limit_is_backed_off():
+    """dt = 10x the CFL limit of the 1 m/s impact moves particles 2.5 dx per step: rejected as a velocity jump
+    twice, accepted at a quarter (0.625 dx)."""
+    sim = _guarded(retries=4)
+    dx = 5e-4
+    forced = 10 * 0.25 * dx / 1.0
+    info = sim.step(dt=forced)
+    assert info.dt == forced * 0.25
+    assert sim.guard.counters.rejected == {"ppe_not_converged": 0, "non_finite": 0, "velocity_jump": 2}
+    assert np.abs(sim.velocities()).max() * info.dt <= dx
+
+
+def test_non_finite_step_output_stops_after_the_retries_and_keeps_the_input():
+    """A finite state stepped with an absurd forced dt (1e30 s) overflows float32 positions: every attempt is
+    non-finite, so the run stops naming the step, time and particles, and keeps the input state."""
+    sim = _guarded(retries=2)
+    sim.step()
+    x_before = sim.positions()
+    with pytest.raises(
+        dw.SimulationError,
+        match=r"step 2 at t = .* s: non-finite position or velocity in \d+ particle\(s\) after the step; "
+        r"first ids \[0, 1, 2, .*\] \(also after 2 retries down to dt = 2.500e\+29 s\)",
+    ):
+        sim.step(dt=1e30)
+    assert sim.guard.counters.rejected["non_finite"] == 2
+    assert np.array_equal(sim.positions(), x_before) and sim.steps == 1
+
+
+def test_particles_leaving_the_domain_are_removed_counted_and_reported(tmp_path):
+    from dropsph_warp.runner import run_scene
+
+    out = tmp_path / "escape.usda"
+    spec = dw.SceneSpec.from_toml(
+        SCENES / "droplet_on_plate.toml",
+        [
+            "numerics.particle_spacing=5e-4",
+            "scene.dimension=2",
+            "domain.lower=[-0.004, 0.0]",
+            "domain.upper=[0.004, 0.008]",
+            "physics.gravity=[0.0, 0.0]",
+            "fluid.0.center=[0.0, 0.004]",
+            "fluid.0.velocity=[2.0, 0.0]",
+            "solid.0.point=[0.0, 0.0]",
+            "solid.0.normal=[0.0, 1.0]",
+            "output.frames=2",
+            f'output.path="{out}"',
+        ],
+    )
+    result = run_scene(spec, device="cpu", progress=False)
+    assert 0 < result.removed_particles
+    import json
+
+    frames = json.loads(out.with_name("escape.metrics.json").read_text())["frames"]
+    removed = [f["removed_particles"] for f in frames]
+    assert removed[0] == 0 and removed[-1] == result.removed_particles
+    assert frames[0]["n_particles"] - frames[-1]["n_particles"] == result.removed_particles
+
+
+# -- overlaps at the start --------------------------------------------------------------------------------------------
+
+TWO_DROPS_2D = [
+    "scene.dimension=2",
+    "numerics.particle_spacing=5e-4",
+    "domain.lower=[-0.008, 0.0]",
+    "domain.upper=[0.008, 0.008]",
+    "physics.gravity=[0.0, -9.81]",
+    "fluid.0.center=[-0.0015, 0.004]",
+    "fluid.0.radius=0.0015",
+    "fluid.0.velocity=[0.0, 0.0]",
+    "solid.0.point=[0.0, 0.0]",
+    "solid.0.normal=[0.0, 1.0]",
+]
+
+
+def _two_drops(second_center, mode):
+    spec = dw.SceneSpec.from_toml(
+        SCENES / "droplet_on_plate.toml", TWO_DROPS_2D + [f'numerics.initial_overlap="{mode}"']
+    )
+    second = replace(spec.fluids[0], name="drop2", center=(*second_center, 0.0))
+    return replace(spec, fluids=(spec.fluids[0], second))
+
+
+def test_overlapping_bodies_built_through_the_api_are_an_input_error_by_default():
+    """The parser refuses overlapping bodies in a file; a spec assembled in Python (dataclasses.replace) skips
+    it, and the particle-level check before the first step reports them instead."""
+    spec = _two_drops((0.001, 0.004), "error")  # circles of r = 1.5 mm whose centres are 2.5 mm apart
+    with pytest.raises(InputError) as err:
+        dw.Simulation(spec, "cpu")
+    msg = str(err.value)
+    assert 'numerics.initial_overlap = "error"' in msg and "within 0.5 dx of another fluid particle" in msg
+    assert 'numerics.initial_overlap = "remove"' in msg and len(msg.splitlines()) == 1
+
+
+def test_overlapping_drop_and_wall_are_resolved_before_the_first_step():
+    spec = dw.SceneSpec.from_toml(
+        SCENES / "droplet_on_plate.toml",
+        TWO_DROPS_2D
+        + ['numerics.initial_overlap="remove"', "fluid.0.center=[0.0, 0.001]", "domain.lower=[-0.008, -0.002]"],
+    )
+    full = dw.Simulation(replace(spec, solids=()), "cpu").fluid_count
+    sim = dw.Simulation(spec, "cpu")
+    assert sim.initial_overlap_removed > 0 and sim.fluid_count == full - sim.initial_overlap_removed
+    assert sim.positions()[:, 1].min() > 0.0  # nothing starts inside the plate
+    sim.step()
+    assert np.isfinite(sim.positions()).all()

@@ -11,7 +11,12 @@ from dropsph_warp.plan import describe_plan, planned_kernels
 SMALL = ["numerics.particle_spacing=5e-4", "output.frames=1"]
 
 CASES = {
-    "default": ([], {"eval_viscosity_morris", "apply_gravity", "apply_shifting", "solve_cg_step"}, set()),
+    "default": (
+        [],
+        {"eval_viscosity_morris", "apply_gravity", "apply_shifting", "solve_cg_step", "compute_state_check"},
+        set(),
+    ),
+    "no_step_guard": (["numerics.step_retries=0"], set(), {"compute_state_check"}),
     "inviscid": (["physics.viscosity=0.0"], {"apply_gravity"}, {"eval_viscosity_morris"}),
     "no_gravity": (["physics.gravity=[0.0, 0.0, 0.0]"], {"clear_vec3"}, {"apply_gravity"}),
     "no_shifting": (["numerics.shifting=0.0"], set(), {"apply_shifting"}),
