@@ -13,9 +13,10 @@ Primvars (vertex interpolation, one value per particle):
   (:func:`dropsph_warp.metrics.connected_components`), 0 = the largest droplet of that frame (ids are
   ranks by size per frame, not tracked over time);
 - ``wetness`` (float, on ``/Sim/Solids``): the liquid's share of each wall particle's kernel support,
-  ``w_i = sum_{j in fluid} V W(|x_i - x_j|, h)`` with the lattice particle volume V (so a wall particle
-  inside bulk liquid would read 1; the first wall layer under resting liquid reads about 0.4-0.5, a dry one 0).
-  It is the instantaneous fraction, not a time-integrated contact flag.
+  ``w_i = sum_{j in fluid} V W(|x_i - x_j|, h)`` with the lattice particle volume V (a full support of
+  liquid would read 1; the first wall row under resting liquid sees the liquid rows above its own one and
+  reads 0.22 at h = 2.5 dx, the second row less, a dry wall particle 0). It is the instantaneous share,
+  not a time-integrated contact flag: threshold it (e.g. > 0.05) for a wet/dry mask.
 """
 
 from __future__ import annotations
