@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -30,9 +30,10 @@ def checkpoint_path_for(usd_path: Path) -> Path:
 
 
 def scene_fingerprint(spec) -> str:
-    """Hash of everything in the scene that changes the simulation (not the frame count or output path)."""
-    plain = replace(spec, output=replace(spec.output, frames=0, path=""), source=None)
-    return hashlib.sha256(repr(plain).encode()).hexdigest()[:16]
+    """Hash of everything in the scene that changes the simulation: dimension, domain, physics, numerics,
+    bodies and the frame rate (not the frame count, the output path or what the cache holds)."""
+    sim_part = (spec.dimension, spec.domain, spec.physics, spec.numerics, spec.fluids, spec.solids, spec.output.fps)
+    return hashlib.sha256(repr(sim_part).encode()).hexdigest()[:16]
 
 
 def save_checkpoint(sim, path: Path, metrics_frames: list | None = None) -> Path:

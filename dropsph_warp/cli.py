@@ -81,6 +81,11 @@ def build_parser() -> argparse.ArgumentParser:
     p_run.add_argument("--frames", type=_positive_int, default=None, help="number of frames (overrides output)")
     add_set(p_run)
     p_run.add_argument("--quiet", action="store_true", help="no progress output")
+    p_run.add_argument(
+        "--resume",
+        action="store_true",
+        help='continue from the checkpoint beside the cache (written after every frame with output.layout = "clips")',
+    )
 
     p_plan = sub.add_parser("plan", help="describe what a run of the scene would do")
     p_plan.add_argument("scene", metavar="SCENE.toml", help="scene file")
@@ -260,7 +265,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from dropsph_warp.solver import SimulationError
 
     try:
-        result = run_scene(spec, device=args.device, progress=not args.quiet)
+        result = run_scene(spec, device=args.device, progress=not args.quiet, resume=args.resume)
     except SimulationError as exc:
         print(f"{PROG}: error: simulation stopped: {exc}", file=sys.stderr)
         return EXIT_RUNTIME
@@ -277,6 +282,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _guard_summary(result) -> str:
     """What the guards did, appended to the run summary when they did anything."""
     parts = []
+    if result.resumed_from_frame is not None:
+        parts.append(f"resumed from frame {result.resumed_from_frame}")
     if result.initial_overlap_removed:
         parts.append(f"{result.initial_overlap_removed} overlapping particles dropped at the start")
     if result.step_retries:

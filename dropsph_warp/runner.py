@@ -24,10 +24,14 @@ class RunResult:
     device: str
     step_retries: int = 0
     initial_overlap_removed: int = 0
+    resumed_from_frame: int | None = None
+    steps_before_resume: int = 0
 
     @property
     def steps_per_second(self) -> float:
-        return self.steps / self.wall_time if self.wall_time > 0 else float("nan")
+        """Steps per wall-clock second of this run (a resumed run counts only the steps it took)."""
+        steps = self.steps - self.steps_before_resume
+        return steps / self.wall_time if self.wall_time > 0 else float("nan")
 
 
 def metrics_path_for(usd_path: Path) -> Path:
@@ -56,19 +60,39 @@ def scene_metadata(spec: SceneSpec, device: str) -> dict:
     }
 
 
-def run_scene(spec: SceneSpec, device: str | None = None, progress: bool = True, out: str | None = None) -> RunResult:
+def run_scene(
+    spec: SceneSpec, device: str | None = None, progress: bool = True, out: str | None = None, resume: bool = False
+) -> RunResult:
     """Simulate ``spec.output.frames`` frames and write the USD cache and the metrics JSON.
 
     If the simulation stops (:class:`~dropsph_warp.solver.SimulationError`), the cache and the metrics of
-    the frames completed so far are written before the error propagates.
+    the frames completed so far are written before the error propagates. With ``output.layout = "clips"``
+    a checkpoint (:mod:`dropsph_warp.checkpoint`) is written atomically after every frame, and ``resume``
+    continues a killed or stopped run from it (the frames already on disk are kept).
     """
     from .cache_output import FrameOutput, open_cache_writer
+    from .checkpoint import checkpoint_path_for, load_checkpoint, save_checkpoint
+    from .errors import InputError
     from .metrics import MetricsRecorder
     from .simulation import Simulation
     from .solver import SimulationError
 
-    sim = Simulation(spec, device)
     usd_path = Path(out or spec.output.path)
+    checkpoints = spec.output.layout == "clips"
+    ckpt_path = checkpoint_path_for(usd_path)
+    if resume and not checkpoints:
+        raise InputError(
+            f'--resume: output.layout = "{spec.output.layout}" keeps its single USD file in memory until the run '
+            'ends, so a killed run leaves nothing to continue; run with output.layout = "clips" (one file per '
+            "frame and a checkpoint after each) to be able to resume"
+        )
+    ckpt = load_checkpoint(ckpt_path, spec) if resume else None  # refuse early: before building anything
+    if ckpt is not None and int(ckpt["frame"]) > spec.output.frames:
+        raise InputError(
+            f"{ckpt_path}: the checkpoint is at frame {int(ckpt['frame'])}, beyond output.frames = "
+            f"{spec.output.frames}; ask for more frames (--frames N) to continue"
+        )
+    sim = Simulation(spec, device)
     wall_point, wall_normal = _first_plane(spec)
     recorder = MetricsRecorder(
         particle_mass=sim.model.params.mass,
@@ -80,21 +104,33 @@ def run_scene(spec: SceneSpec, device: str | None = None, progress: bool = True,
         wall_normal=wall_normal,
         metadata={"scene": spec.name, "device": sim.device, "fps": spec.output.fps},
     )
+    if ckpt is not None:
+        sim.load_state_dict(ckpt)
+        # the checkpoint's own frame is written again below (same data; the clip writer replaces it)
+        recorder.frames = list(ckpt["metrics_frames"][: sim.frame])
+    start_frame, start_steps = sim.frame, sim.steps
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=spec.output.frames, unit="frame", desc=spec.name, dynamic_ncols=True)
+        bar = tqdm(total=spec.output.frames, initial=start_frame, unit="frame", desc=spec.name, dynamic_ncols=True)
     t0 = time.perf_counter()
     frame_output = FrameOutput(spec, sim.model.params.volume, device=sim.device)
+
+    def completed_frame() -> None:
+        _write_frame(sim, writer, recorder, frame_output)
+        if checkpoints:  # after the frame's file: a checkpoint never runs ahead of the cache
+            save_checkpoint(sim, ckpt_path, recorder.frames)
+
     with open_cache_writer(
         spec,
         usd_path,
         scene_metadata=scene_metadata(spec, sim.device),
         solid_positions=sim.solid_positions() if sim.model.boundary_count else None,
+        resume=ckpt is not None,
     ) as writer:
-        _write_frame(sim, writer, recorder, frame_output)
-        for _ in range(spec.output.frames):
+        completed_frame()
+        for _ in range(spec.output.frames - start_frame):
             try:
                 steps = sim.advance_frame()
             except SimulationError:
@@ -104,7 +140,7 @@ def run_scene(spec: SceneSpec, device: str | None = None, progress: bool = True,
                 if bar is not None:
                     bar.close()
                 raise
-            _write_frame(sim, writer, recorder, frame_output)
+            completed_frame()
             if bar is not None:
                 info = sim.last_step
                 bar.set_postfix_str(
@@ -128,6 +164,8 @@ def run_scene(spec: SceneSpec, device: str | None = None, progress: bool = True,
         device=sim.device,
         step_retries=sim.guard.counters.retries if sim.guard is not None else 0,
         initial_overlap_removed=sim.initial_overlap_removed,
+        resumed_from_frame=start_frame if ckpt is not None else None,
+        steps_before_resume=start_steps,
     )
 
 

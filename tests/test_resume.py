@@ -64,3 +64,97 @@ def test_checkpoint_of_another_scene_is_refused(tmp_path):
         load_checkpoint(tmp_path / "bad.npz", sim.spec)
     with pytest.raises(InputError, match="no checkpoint to resume from"):
         load_checkpoint(tmp_path / "missing.npz", sim.spec)
+
+
+# -- a killed run: SIGKILL of `dropsph run` (value-clip layout), then `dropsph run --resume` ----------------------
+
+
+def _set_args(*extra):
+    out = []
+    for o in ESCAPE_2D + list(extra):
+        out += ["--set", o]
+    return out
+
+
+def test_sigkill_keeps_every_completed_frame_and_resume_matches_the_uninterrupted_run(tmp_path, capsys):
+    import json
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from pxr import Usd
+
+    from dropsph_warp import cli
+    from dropsph_warp.io.usd_checks import read_frames, validate_cache
+    from dropsph_warp.runner import run_scene
+
+    shot = tmp_path / "killed.usdc"
+    clips = ['output.layout="clips"', "output.frames=400"]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(SCENES.parent), os.environ.get("PYTHONPATH", "")])}
+    cmd = [sys.executable, "-m", "dropsph_warp", "run", str(SCENES / "droplet_on_plate.toml"), "--quiet"]
+    proc = subprocess.Popen(
+        [*cmd, "--device", "cpu", "--out", str(shot), *_set_args(*clips)],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    ckpt = tmp_path / "killed.checkpoint.npz"
+    clip_dir = tmp_path / "killed.clips"
+    deadline = time.monotonic() + 120
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if ckpt.exists() and len(list(clip_dir.glob("killed.*.usdc"))) >= 4:
+                break
+            time.sleep(0.01)
+        assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+        os.kill(proc.pid, signal.SIGKILL)  # mid-run: between frames or inside one, wherever it is
+    finally:
+        proc.wait(timeout=60)
+        proc.stderr.close()
+    assert proc.returncode == -signal.SIGKILL
+
+    # every completed frame is a valid file on its own, and the shot opens with the frames so far
+    files = sorted(clip_dir.glob("killed.*.usdc"))
+    for f in files:
+        assert Usd.Stage.Open(str(f)) is not None
+    assert validate_cache(shot, velocity_rtol=None) == []
+    frames = [f["frame"] for f in read_frames(shot)]
+    # a kill between a frame file's rename and the re-stitch leaves that one frame out of the shot
+    assert frames == list(range(len(frames))) and len(frames) >= 3 and len(files) - len(frames) in (0, 1)
+
+    k = int(load_checkpoint(ckpt, dw.SceneSpec.from_toml(SCENES / "droplet_on_plate.toml", ESCAPE_2D))["frame"])
+    assert k in (frames[-1], frames[-1] - 1)  # the checkpoint follows the last frame file
+    total = k + 2
+    status = cli.main(
+        [*cmd[3:], "--device", "cpu", "--out", str(shot), "--resume", "--frames", str(total), *_set_args(*clips)]
+    )
+    assert status == 0, capsys.readouterr().err
+    assert f"resumed from frame {k}" in capsys.readouterr().out
+
+    ref_shot = tmp_path / "reference.usdc"
+    spec = dw.SceneSpec.from_toml(
+        SCENES / "droplet_on_plate.toml", ESCAPE_2D + ['output.layout="clips"', f"output.frames={total}"]
+    )
+    run_scene(spec, device="cpu", progress=False, out=str(ref_shot))
+    assert validate_cache(shot, velocity_rtol=None) == []
+    got, ref = read_frames(shot), read_frames(ref_shot)
+    assert [f["frame"] for f in got] == list(range(total + 1))
+    for a, b in zip(got, ref, strict=True):
+        assert np.array_equal(a["ids"], b["ids"])
+        assert np.array_equal(a["positions"], b["positions"])  # bitwise on the CPU
+    m_got = json.loads((tmp_path / "killed.metrics.json").read_text())["frames"]
+    m_ref = json.loads((tmp_path / "reference.metrics.json").read_text())["frames"]
+    assert m_got == m_ref
+
+
+def test_resume_of_a_single_file_cache_is_refused(tmp_path, capsys):
+    from dropsph_warp import cli
+
+    status = cli.main(
+        ["run", str(SCENES / "droplet_on_plate.toml"), "--device", "cpu", "--out", str(tmp_path / "a.usdc")]
+        + ["--resume", *_set_args()]
+    )
+    err = capsys.readouterr().err
+    assert status == 2 and err.count("\n") == 1 and 'output.layout = "clips"' in err
