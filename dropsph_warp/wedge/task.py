@@ -2,8 +2,8 @@
 
 :func:`run_variant` never raises for a failing variant: any exception becomes ``status = "failed"`` with
 its one-line message, so one bad variant cannot stop the others.  Its result (a JSON-ready dict) names
-the worker, the process, the Warp device and, on CUDA, the GPU's name and PCI bus id, so that a
-multi-GPU run shows which GPU ran what.
+the worker, the process, the Warp device and, on CUDA, the GPU's name and PCI bus id, and holds the
+start and end times (epoch seconds), so that a multi-GPU run shows which GPU ran what, and when.
 
 The done marker ``<variant folder>/done.json`` is written atomically, last, and holds the hash of the
 variant's resolved scene: :func:`is_done` trusts it only while the hash matches and the cache and
@@ -103,6 +103,7 @@ def run_variant(task: Mapping[str, Any], device_map: Mapping[str, str] | None = 
         "folder": str(folder),
     }
     t0 = time.perf_counter()
+    result["started"] = time.time()  # epoch seconds: lines the variants of one wedge up on a timeline
     try:
         import warp as wp
 
@@ -133,6 +134,7 @@ def run_variant(task: Mapping[str, Any], device_map: Mapping[str, str] | None = 
     except Exception as exc:  # noqa: BLE001 - a failing variant is reported, never raised
         result["error"] = _one_line(exc)
     result["wall_time"] = time.perf_counter() - t0
+    result["finished"] = time.time()
     if result["status"] == "ok":
         marker = {"version": DONE_VERSION, "scene_hash": task["scene_hash"], "result": result}
         with atomic_open(folder / "done.json") as fh:
