@@ -1,4 +1,4 @@
-"""Command-line interface: ``dropsph check | run | plan | wedge``.
+"""Command-line interface: ``dropsph check | run | plan | wedge | preview``.
 
 Input problems (bad scene files, bad ``--set``, missing files) are printed as one line,
 ``dropsph: error: <message>``, on stderr with exit status 2 and no traceback; argparse usage errors also
@@ -90,6 +90,25 @@ def build_parser() -> argparse.ArgumentParser:
     p_plan = sub.add_parser("plan", help="describe what a run of the scene would do")
     p_plan.add_argument("scene", metavar="SCENE.toml", help="scene file")
     add_set(p_plan)
+
+    p_preview = sub.add_parser(
+        "preview",
+        help="render PNG frames (and an MP4 with imageio-ffmpeg) of a USD cache, headless",
+        description="Renders every frame of a cache written by dropsph run (single file or value-clip shot): "
+        "particles coloured by a primvar and, when the cache has /Sim/Surface, the surface mesh beside them.",
+    )
+    p_preview.add_argument("cache", metavar="CACHE.usd", help="USD cache or clip shot file")
+    p_preview.add_argument("--out", metavar="DIR", default=None, help="output folder (default: <stem>_preview)")
+    p_preview.add_argument("--every", type=_positive_int, default=1, help="render every N-th frame")
+    p_preview.add_argument(
+        "--frames", metavar="F1,F2,...", default=None, help="comma-separated frame numbers to render"
+    )
+    p_preview.add_argument("--show", choices=("auto", "particles", "mesh", "both"), default="auto")
+    p_preview.add_argument("--color", default="auto", help="primvar for the particle colour, 'speed', or 'none'")
+    p_preview.add_argument("--size", type=_positive_int, default=480, help="panel height in pixels")
+    p_preview.add_argument("--azimuth", type=float, default=30.0, help="view azimuth about the up axis [deg]")
+    p_preview.add_argument("--elevation", type=float, default=25.0, help="view elevation [deg]")
+    p_preview.add_argument("--no-mp4", dest="mp4", action="store_false", help="PNG frames only")
 
     p_wedge = sub.add_parser(
         "wedge",
@@ -302,6 +321,44 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_preview(args: argparse.Namespace) -> int:
+    cache = Path(args.cache)
+    if not cache.is_file():
+        raise InputError(f"{cache}: no such cache file")
+    frames = None
+    if args.frames is not None:
+        try:
+            frames = [int(f) for f in args.frames.split(",") if f.strip()]
+        except ValueError:
+            raise InputError(f"--frames {args.frames}: must be comma-separated whole numbers") from None
+    try:
+        from .preview_cache import have_video, render_cache
+    except ImportError as exc:  # pragma: no cover - matplotlib missing
+        raise InputError(f"preview needs matplotlib: pip install dropsph-warp[viz] ({exc})") from None
+    try:
+        result = render_cache(
+            cache,
+            args.out,
+            frames=frames,
+            every=args.every,
+            show=args.show,
+            colour=args.color,
+            size=args.size,
+            azimuth=args.azimuth,
+            elevation=args.elevation,
+            mp4="auto" if args.mp4 else False,
+        )
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    pngs = result["pngs"]
+    print(f"{cache}: {len(pngs)} frames -> {pngs[0].parent}/ ({pngs[0].name} ... {pngs[-1].name})")
+    if result["mp4"] is not None:
+        print(f"  video: {result['mp4']}")
+    elif args.mp4 and not have_video():
+        print("  (no MP4: pip install dropsph-warp[video] for imageio-ffmpeg)")
+    return EXIT_OK
+
+
 def _cmd_wedge(args: argparse.Namespace) -> int:
     from .wedge.variants import plan_wedge
 
@@ -335,7 +392,7 @@ def _cmd_wedge(args: argparse.Namespace) -> int:
     return EXIT_RUNTIME if failed or result.stage_problems else EXIT_OK
 
 
-_COMMANDS = {"check": _cmd_check, "run": _cmd_run, "plan": _cmd_plan, "wedge": _cmd_wedge}
+_COMMANDS = {"check": _cmd_check, "run": _cmd_run, "plan": _cmd_plan, "wedge": _cmd_wedge, "preview": _cmd_preview}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -56,6 +56,7 @@ def test_every_frame_file_is_a_stage_of_its_own(tmp_path):
     shot = write_clips(tmp_path / "drop.usdc")
     files = sorted(clip_paths(shot)["clips"].iterdir())
     assert [int(f.name.split(".")[1]) for f in files] == FRAMES
+    assert files[0].name == "drop.00000001.usdc"
     for f, frame in zip(files, FRAMES, strict=True):
         stage = Usd.Stage.Open(str(f))
         assert stage.GetStartTimeCode() == stage.GetEndTimeCode() == frame
@@ -72,6 +73,20 @@ def test_points_geometry_in_clips(tmp_path):
     assert pts and list(pts.GetWidthsAttr().Get()) == pytest.approx([2 * RADIUS])
     frames = read_frames(shot)
     np.testing.assert_allclose(frames[-1]["positions"], ballistic(FRAMES[-1])[0], atol=1e-6)
+
+
+def test_non_consecutive_frames_are_stitched_from_the_file_list(tmp_path):
+    frames = [1, 2, 5, 9, 10]
+    shot = write_clips(tmp_path / "drop.usda", frames=frames)
+    assert validate_cache(shot, velocity_rtol=None) == []
+    assert [f["frame"] for f in read_frames(shot)] == frames
+    stage = Usd.Stage.Open(str(shot))
+    clips = Usd.ClipsAPI(stage.GetPrimAtPath("/Sim")).GetClips()["default"]
+    assert len(clips["assetPaths"]) == 5 and "templateAssetPath" not in clips
+    consecutive = write_clips(tmp_path / "c.usda", frames=[3, 4, 5])
+    stage = Usd.Stage.Open(str(consecutive))
+    clips = Usd.ClipsAPI(stage.GetPrimAtPath("/Sim")).GetClips()["default"]
+    assert clips["templateAssetPath"] == "./c.clips/c.########.usdc" and clips["templateEndTime"] == 5
 
 
 def test_stale_frames_of_an_earlier_run_are_removed(tmp_path):
@@ -91,10 +106,10 @@ _KILLER = textwrap.dedent(
     kill_at, where = int(sys.argv[2]), sys.argv[3]
     real = usd_clips._export_atomic
     def export(layer, target):
-        if where == "frame" and target.name.endswith(f".{{kill_at:06d}}.usdc"):
+        if where == "frame" and target.name.endswith(f".{{kill_at:08d}}.usdc"):
             os.kill(os.getpid(), signal.SIGKILL)  # before the frame file exists
         real(layer, target)
-        if where == "stitch" and target.name.endswith(f".{{kill_at:06d}}.usdc"):
+        if where == "stitch" and target.name.endswith(f".{{kill_at:08d}}.usdc"):
             os.kill(os.getpid(), signal.SIGKILL)  # frame on disk, shot not yet re-stitched
     usd_clips._export_atomic = export
     write_clips(sys.argv[1])
