@@ -233,6 +233,9 @@ def _summary(spec: SceneSpec) -> str:
             if s.shape == "plane"
             else f"box {vec(s.lower)} .. {vec(s.upper)}"
         )
+        if s.shape == "mesh":
+            shape = f"mesh {s.file}{f' prim {s.prim}' if s.prim else ''}, translate {vec(s.translate)} m, "
+            shape += f"rotate {vec(s.rotate)} deg, scale {g(s.scale)}"
         lines.append(f"  - {s.name}: {shape}, contact angle {g(s.contact_angle)} deg, adhesion {g(s.adhesion)}")
     p = spec.physics
     lines.append(

@@ -73,6 +73,7 @@ def run_scene(
     from .cache_output import FrameOutput, open_cache_writer
     from .checkpoint import checkpoint_path_for, load_checkpoint, save_checkpoint
     from .errors import InputError
+    from .io.usd_colliders import write_colliders
     from .metrics import MetricsRecorder
     from .simulation import Simulation
     from .solver import SimulationError
@@ -128,6 +129,7 @@ def run_scene(
         scene_metadata=scene_metadata(spec, sim.device),
         solid_positions=sim.solid_positions() if sim.model.boundary_count else None,
         resume=ckpt is not None,
+        static_writers=(lambda stage: write_colliders(stage, spec),),  # the solids as meshes: a complete shot
     ) as writer:
         completed_frame()
         for _ in range(spec.output.frames - start_frame):

@@ -7,7 +7,10 @@ centre is R above a plane rests on it with its lowest row dx/2 above the surface
 
 Fluid boxes are filled cell-centred (``lower + (i + 1/2) dx``) so a box wall sits dx/2 from the first
 row, as do the boundary particles of solids: boundary particle layer k lies (k + 1/2) dx behind the
-solid surface."""
+solid surface.
+
+Mesh solids (``shape = "mesh"``) are sampled by :func:`dropsph_warp.mesh_solids.sample_mesh_solid` on the
+same kind of lattice, in the solid's own frame, and deduplicated against the others like any solid."""
 
 from __future__ import annotations
 
@@ -131,6 +134,10 @@ def sample_solids(solids, domain: DomainSpec, spacing: float, support: float, di
             pts, nrm, dep = _sample_plane(solid, domain, spacing, layers, dimension, margin=support)
         elif solid.shape == "box":
             pts, nrm, dep = _sample_box(solid, spacing, layers, dimension)
+        elif solid.shape == "mesh":
+            from .mesh_solids import sample_mesh_solid  # Warp's wp.Mesh signed distance
+
+            pts, nrm, dep = sample_mesh_solid(solid, domain, spacing, layers, margin=support)
         else:
             raise ValueError(f"unknown solid shape {solid.shape!r}")
         parts.append((pts, nrm, dep, np.full(len(pts), index, dtype=np.int32)))

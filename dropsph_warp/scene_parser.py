@@ -32,6 +32,7 @@ else:  # pragma: no cover
 
 from .errors import InputError
 from .spec import (
+    MESH_SUFFIXES,
     OUTPUT_GEOMETRIES,
     OUTPUT_LAYOUTS,
     OUTPUT_PRIMVARS,
@@ -282,7 +283,7 @@ _FLUID_SHAPES = {
 }
 _SOLID_COMMON = {
     "name": _NAME,
-    "shape": _Field(_Str("one of", choices=("plane", "box")), required=True),
+    "shape": _Field(_Str("one of", choices=("plane", "box", "mesh")), required=True),
     "contact_angle": _Field(_Num("a number of degrees in (0, 180) (exclusive)", gt=0.0, lt=180.0)),
     "adhesion": _Field(_Num("a number >= 0", ge=0.0)),
 }
@@ -294,6 +295,18 @@ _SOLID_SHAPES = {
     "box": {
         "lower": _Field(_Vec("the lower corner of the box [m]"), required=True),
         "upper": _Field(_Vec("the upper corner of the box [m]"), required=True),
+    },
+    "mesh": {
+        "file": _Field(
+            _Str("a mesh file name ending in " + ", ".join(MESH_SUFFIXES), suffixes=MESH_SUFFIXES), required=True
+        ),
+        "prim": _Field(_Str('the absolute path of a USD Mesh prim, e.g. "/World/Leaf"')),
+        "translate": _Field(_Vec("the translation of the mesh [m]")),
+        "rotate": _Field(_Vec("rotations of the mesh about x, then y, then z [deg]")),
+        "scale": _Field(_Num("a positive number (uniform scale of the mesh file's coordinates to metres)", gt=0.0)),
+        "thickness": _Field(
+            _Num("a positive number of metres (depth of an open mesh's solid behind its faces)", gt=0.0)
+        ),
     },
 }
 
@@ -431,6 +444,7 @@ class _Parser:
         self.dim = 3
         self.scale = 1.0
         self.eps = 1e-9
+        self.meshes: dict = {}  # solid index -> MeshGeometry of mesh solids
 
     # ---- errors ------------------------------------------------------------------------------------------------
     def _lookup(self, path: tuple) -> Any:
@@ -781,6 +795,8 @@ class _Parser:
         for i, entry in enumerate(self.array("solid")):
             vals = self.shaped("solid", i, entry, _SOLID_COMMON, _SOLID_SHAPES)
             vals.setdefault("name", f"solid{i}")
+            if "file" in vals:  # relative to the scene file (to the working directory without one)
+                vals["file"] = str(Path(vals["file"]) if source is None else source.parent / vals["file"])
             solids.append(SolidSpec(**vals))
 
         self._check_names("fluid", fluids)
@@ -831,9 +847,41 @@ class _Parser:
     def _domain_str(self, domain: DomainSpec) -> str:
         return f"{_vec_str(domain.lower, self.dim)} .. {_vec_str(domain.upper, self.dim)}"
 
+    def _check_mesh(self, domain: DomainSpec, i: int, s: SolidSpec) -> None:
+        from .mesh_solids import MeshError, mesh_geometry  # numpy: only for scenes with mesh solids
+
+        if self.dim != 3:
+            self.fail(("solid", i, "shape"), "mesh solids need a 3D scene (scene.dimension = 3)")
+        try:
+            geo = mesh_geometry(s)
+        except MeshError as exc:
+            key = "prim" if "prim" in self.raw["solid"][i] and exc.key == "prim" else "file"
+            self.fail(
+                ("solid", i, key),
+                f"{exc} (read from {s.file}); a mesh solid needs a triangle mesh in an OBJ, PLY or USD file, "
+                "its path relative to the scene file",
+            )
+        if geo.closed and "thickness" in self.raw["solid"][i]:
+            self.fail(
+                ("solid", i, "thickness"),
+                "is only for open meshes (sheets); this mesh is closed, so its solid is its inside",
+            )
+        lo, hi = geo.vertices.min(axis=0), geo.vertices.max(axis=0)
+        for a in range(3):
+            if hi[a] < domain.lower[a] - self.eps or lo[a] > domain.upper[a] + self.eps:
+                self.fail(
+                    ("solid", i, "file"),
+                    f"the mesh (after translate, rotate, scale) spans {_AXES[a]} = {_g(lo[a])} .. {_g(hi[a])}, "
+                    f"outside the domain {self._domain_str(domain)}; a mesh solid must reach into [domain]",
+                    related=self.keys(f"solid[{i}]", "domain"),
+                )
+        self.meshes[i] = geo
+
     def _check_solids(self, domain: DomainSpec, solids: list[SolidSpec]) -> None:
         for i, s in enumerate(solids):
-            if s.shape == "plane":
+            if s.shape == "mesh":
+                self._check_mesh(domain, i, s)
+            elif s.shape == "plane":
                 a = self._inside(s.point, domain)
                 if a is not None:
                     self.fail(
@@ -858,6 +906,8 @@ class _Parser:
             geo = f"sphere with centre {_vec_str(b.center, d)} and radius {_g(b.radius)}"
         elif b.shape == "plane":
             geo = f"plane through {_vec_str(b.point, d)} with normal {_vec_str(b.normal, d)}"
+        elif b.shape == "mesh":
+            geo = f"mesh {Path(b.file).name}"
         else:
             geo = f"box {_vec_str(b.lower, d)} .. {_vec_str(b.upper, d)}"
         return f"{section}[{i}] {_fmt_str(b.name)} ({geo})"
@@ -901,7 +951,7 @@ class _Parser:
             # (numerics.initial_overlap = "remove" allows overlaps: the model drops the overlapping particles)
             overlap_ok = numerics.initial_overlap == "remove"
             for j, s in enumerate(solids):
-                gap = _fluid_solid_gap(f, s, d)
+                gap = _fluid_solid_gap(f, s, d, self.meshes.get(j))
                 if gap < -eps and not overlap_ok:
                     self.fail(
                         ("fluid", i, key),
@@ -973,8 +1023,13 @@ def _corners(lo: Vec3, hi: Vec3, d: int) -> list[tuple[float, ...]]:
     return out
 
 
-def _fluid_solid_gap(f: FluidBodySpec, s: SolidSpec, d: int) -> float:
-    """Clearance between a fluid body and a solid [m]; negative means they overlap."""
+def _fluid_solid_gap(f: FluidBodySpec, s: SolidSpec, d: int, mesh=None) -> float:
+    """Clearance between a fluid body and a solid [m]; negative means they overlap. A box body's overlap
+    with a mesh is checked particle by particle when the model is built (``mesh_solids``)."""
+    if s.shape == "mesh":
+        from .mesh_solids import sphere_mesh_gap
+
+        return sphere_mesh_gap(f.center, f.radius, mesh) if f.shape == "sphere" else 0.0
     if s.shape == "plane":
         n, p = s.normal, s.point
         if f.shape == "sphere":

@@ -12,6 +12,9 @@ from pathlib import Path
 
 Vec3 = tuple[float, float, float]
 
+#: File types a mesh solid may be read from (OBJ / PLY through trimesh, USD through pxr).
+MESH_SUFFIXES = (".obj", ".ply", ".usd", ".usda", ".usdc")
+
 
 @dataclass(frozen=True)
 class DomainSpec:
@@ -43,7 +46,11 @@ class SolidSpec:
     """A static no-slip solid, represented by layers of boundary particles.
 
     shape: ``"plane"`` (``point`` on the surface and outward ``normal``; the solid fills the half-space
-    behind it, clipped to the domain) or ``"box"`` (``lower``, ``upper``).
+    behind it, clipped to the domain), ``"box"`` (``lower``, ``upper``) or ``"mesh"`` (a triangle mesh
+    read from ``file``, an OBJ / PLY file or a USD stage with the Mesh ``prim``; placed by
+    x = translate [m] + R(rotate [deg about x, then y, then z]) scale x_file; sampled by
+    :mod:`dropsph_warp.mesh_solids`; an open mesh is a sheet ``thickness`` [m] deep behind its face
+    normals, 0 = the full boundary layer depth). ``file`` is stored resolved (relative to the scene file).
     contact_angle: equilibrium contact angle theta_eq [deg] of the liquid on this solid (used by wetting).
     adhesion: Akinci 2013 adhesion coefficient beta [-]; 0 disables adhesion to this solid.
     """
@@ -56,6 +63,12 @@ class SolidSpec:
     upper: Vec3 = (0.0, 0.0, 0.0)
     contact_angle: float = 90.0
     adhesion: float = 0.0
+    file: str = ""
+    prim: str = ""
+    translate: Vec3 = (0.0, 0.0, 0.0)
+    rotate: Vec3 = (0.0, 0.0, 0.0)
+    scale: float = 1.0
+    thickness: float = 0.0
 
 
 @dataclass(frozen=True)
