@@ -96,10 +96,13 @@ def test_tilted_mesh_plate_normals_follow_the_tilt(tmp_path):
     assert set(layers.astype(int)) == {0, 1, 2}
     # every particle lies behind the tilted surface by its depth
     assert np.abs(b.positions @ n + b.depths).max() < 1e-9
-    plane = _scene(
-        tmp_path, f'shape = "plane"\npoint = [0.0, 0.0, 0.0]\nnormal = [{float(n[0])!r}, {float(n[1])!r}, 0.0]\n'
-    )
-    assert abs(len(b.positions) / len(_samples(plane).positions) - 1.0) < 0.05
+    # a tilt about z keeps the plane's own in-plane axes (n x x, n x (n x x)) on the plate's frame axes,
+    # so the analytic tilted plane has the very same particles
+    normal = f"[{float(n[0])!r}, {float(n[1])!r}, 0.0]"
+    plane = _scene(tmp_path, f'shape = "plane"\npoint = [0.0, 0.0, 0.0]\nnormal = {normal}\n')
+    pa, _, da = _sorted(_samples(plane))
+    pb, _, db = _sorted(b)
+    assert len(pa) == len(pb) and np.abs(pa - pb).max() < 1e-6 and np.abs(da - db).max() < 1e-9
 
 
 @pytest.mark.parametrize("inside_out", [False, True])
@@ -213,8 +216,7 @@ def test_colliders_in_usd_stage_validate(tmp_path):
     path = tmp_path / "c.usda"
     x = np.zeros((2, 3), dtype=np.float32)
     x[1, 1] = 0.003
-    with UsdCacheWriter(path, 100.0, 0.5 * DX) as w:
-        write_colliders(w.stage, spec)
+    with UsdCacheWriter(path, 100.0, 0.5 * DX, static_writers=(lambda stage: write_colliders(stage, spec),)) as w:
         w.add_frame(0, x, np.zeros_like(x), np.arange(2))
         w.add_frame(1, x, np.zeros_like(x), np.arange(2))
     assert validate_cache(path) == []

@@ -507,7 +507,9 @@ def validate_cache(
             n_particles += moving
             found, times = _check_points(points, tcps, velocity_rtol if moving else None, velocity_floor)
         elif prim.IsA(UsdGeom.Mesh):
-            found, times = _check_mesh(UsdGeom.Mesh(prim), mesh_closed)
+            mesh = UsdGeom.Mesh(prim)
+            # a double-sided mesh is a sheet (an open collider, a plane): it has no inside to close
+            found, times = _check_mesh(mesh, mesh_closed and not mesh.GetDoubleSidedAttr().Get())
         else:
             continue
         problems += found
