@@ -176,6 +176,10 @@ def find_initial_overlaps(model) -> OverlapReport:
         if s.shape == "plane":
             nrm = np.asarray(s.normal, dtype=np.float64)
             inside |= (x - np.asarray(s.point)) @ (nrm / np.linalg.norm(nrm)) < 0.0
+        elif s.shape == "mesh":
+            from .mesh_solids import inside_mesh_solid
+
+            inside |= inside_mesh_solid(s, x, dx, spec.support_radius)
         else:
             lo, hi = np.asarray(s.lower)[:dims], np.asarray(s.upper)[:dims]
             inside |= np.all((x[:, :dims] > lo) & (x[:, :dims] < hi), axis=1)

@@ -353,32 +353,14 @@ def sample_mesh_solid(solid, domain, spacing: float, layers: int, margin: float,
     return np.concatenate(out_p), np.concatenate(out_n), np.concatenate(out_d)
 
 
-def check_fluid_clear(spec, bodies: list[np.ndarray]) -> None:
-    """Raise a one-line SceneError if particles of a fluid body (``bodies[j]``: its (N,3) positions) start
-    inside a mesh solid (the parser checks spheres against meshes; this catches boxes too)."""
-    from .scene_parser import SceneError
-
-    band = math.ceil(spec.numerics.support_ratio) * spec.numerics.particle_spacing
-    for i, solid in enumerate(spec.solids):
-        if solid.shape != "mesh":
-            continue
-        geo = mesh_geometry(solid)
-        depth = band if geo.closed else min(band, solid.thickness or band)
-        for j, pts in enumerate(bodies):
-            sd, _, lat = mesh_signed_distance(geo, pts, 2.0 * band)
-            inside = sd < -1e-6 * spec.numerics.particle_spacing
-            inside &= (sd >= -depth) | geo.closed
-            if not geo.closed:
-                inside &= lat <= 0.5 * spec.numerics.particle_spacing
-            if inside.any():
-                body = spec.fluids[j]
-                key, value = ("center", body.center) if body.shape == "sphere" else ("lower", body.lower)
-                src = spec.source if spec.source is not None else "<scene>"
-                shown = "[" + ", ".join(f"{c:.6g}" for c in value) + "]"
-                raise SceneError(
-                    f"{src}: fluid[{j}].{key} = {shown}: {int(inside.sum())} particles of fluid[{j}] "
-                    f"{body.name!r} start inside solid[{i}] {solid.name!r} (mesh {Path(solid.file).name}), up to "
-                    f"{-sd[inside].min():.3g} m deep; fluid must start outside solids (touching is allowed)",
-                    source=str(src),
-                    key=f"fluid[{j}].{key}",
-                )
+def inside_mesh_solid(solid, points: np.ndarray, spacing: float, support: float) -> np.ndarray:
+    """Mask (N,) of ``points`` [m] inside a mesh solid: inside a closed mesh, or, for an open sheet, behind it
+    within its thickness and not beside its rim (what its wall particles fill)."""
+    geo = mesh_geometry(solid)
+    band = math.ceil(support / spacing) * spacing
+    depth = band if geo.closed else min(band, solid.thickness or band)
+    sd, _, lat = mesh_signed_distance(geo, np.asarray(points, dtype=np.float64), 2.0 * band)
+    inside = sd < 0.0
+    if not geo.closed:
+        inside &= (sd >= -depth) & (lat <= 0.5 * spacing)
+    return inside

@@ -104,10 +104,6 @@ def build_model(spec: SceneSpec, device: str | None = None) -> Model:
         pts = sample_fluid_body(body, dx, spec.dimension)
         xs.append(pts)
         vs.append(np.tile(np.asarray(body.velocity, dtype=np.float64), (len(pts), 1)))
-    if any(s.shape == "mesh" for s in spec.solids):
-        from .mesh_solids import check_fluid_clear
-
-        check_fluid_clear(spec, xs)
     fluid_x = np.concatenate(xs)
     fluid_v = np.concatenate(vs)
     boundary = sample_solids(spec.solids, spec.domain, dx, spec.support_radius, spec.dimension)

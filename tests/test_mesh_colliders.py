@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from dropsph_warp.sampling import sample_solids
-from dropsph_warp.scene_parser import SceneError, parse_scene_text
+from dropsph_warp.scene_parser import parse_scene_text
 
 pytest.importorskip("trimesh")
 
@@ -292,19 +292,19 @@ def test_bad_mesh_input_is_one_line_exit_2(tmp_path, capsys):
     assert "need a 3D scene" in _check(tmp_path, capsys, 'shape = "mesh"\nfile = "quad.obj"\n', dim2=True)
 
 
-def test_box_fluid_inside_mesh_is_one_line_exit_2(tmp_path):
+def test_box_fluid_inside_mesh_is_one_line_exit_2_or_removed(tmp_path):
     from dropsph_warp.cli import main
+    from dropsph_warp.errors import InputError
+    from dropsph_warp.simulation import Simulation
 
     _box_obj(tmp_path / "box.obj", [-0.001, -0.001, -0.001], [0.001, 0.001, 0.001])
-    text = BASE.replace(
-        'shape = "sphere"\ncenter = [0.0, 0.0031, 0.0]\nradius = 0.0008',
-        'shape = "box"\nlower = [0.0005, 0.0005, 0.0005]\nupper = [0.002, 0.002, 0.002]',
-    )
+    body = 'shape = "box"\nlower = [0.0005, 0.0005, 0.0005]\nupper = [0.002, 0.002, 0.002]'
+    text = BASE.replace('shape = "sphere"\ncenter = [0.0, 0.0031, 0.0]\nradius = 0.0008', body)
     scene = tmp_path / "boxfluid.toml"
     scene.write_text(text + '[output]\npath = "o.usda"\n[[solid]]\nshape = "mesh"\nfile = "box.obj"\n')
-    with pytest.raises(SceneError, match=r"fluid\[0\].lower = \[0.0005, 0.0005, 0.0005\]: 8 particles of fluid\[0\]"):
-        from dropsph_warp.model import build_model
-        from dropsph_warp.spec import SceneSpec
-
-        build_model(SceneSpec.from_toml(scene), "cpu")
+    # a box body is checked particle by particle once the model is built (the parser checks spheres)
+    with pytest.raises(InputError, match=r"overlap at the start \(8 inside a solid"):
+        Simulation.from_scene(scene, device="cpu")
     assert main(["run", str(scene), "--device", "cpu", "--quiet", "--out", str(tmp_path / "o.usda")]) == 2
+    sim = Simulation.from_scene(scene, device="cpu", overrides=['numerics.initial_overlap="remove"'])
+    assert sim.initial_overlap_removed >= 8 and sim.fluid_count == 6**3 - sim.initial_overlap_removed
