@@ -150,10 +150,16 @@ def available_memory_host() -> tuple[float, str]:
 
 def _refuse(spec, est: MemoryEstimate, need: float, free: float, source: str, where: str) -> None:
     name = spec.source if spec.source is not None else spec.name
+    walls = est.wall_particles * est.device_bytes_per_wall > est.fluid_particles * est.device_bytes_per_fluid
+    hint = (
+        "a smaller [domain] (plane solids span all of it) or a larger particle_spacing"
+        if walls
+        else "a larger particle_spacing or smaller fluid bodies"
+    )
     raise InputError(
         f"{name}: numerics.particle_spacing = {spec.numerics.particle_spacing:g}: the scene has about "
         f"{est.fluid_particles:.3g} fluid and {est.wall_particles:.3g} wall particles, an estimated "
-        f"{_size(need)} on {where} (about {est.device_bytes_per_fluid:.0f} bytes per fluid particle), but only "
-        f"{_size(free)} is free ({source}; at most {USABLE_FRACTION:.0%} is used); use a larger particle_spacing "
-        "or a smaller scene"
+        f"{_size(need)} on {where} (about {est.device_bytes_per_fluid:.0f} bytes per fluid particle, "
+        f"{est.device_bytes_per_wall:.0f} per wall particle), but only {_size(free)} is free ({source}; at most "
+        f"{USABLE_FRACTION:.0%} is used); use {hint}"
     )

@@ -282,3 +282,128 @@ def test_overrides_parse_or_raise_scene_error(base, overrides):
 @given(text=st.text(max_size=200))
 def test_garbage_text_raises_scene_error(text):
     _check(text)
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Through the CLI: scene files on disk -> `dropsph check` / `dropsph run`: exit 2 with one line, never a traceback
+# ---------------------------------------------------------------------------------------------------------------------
+
+BAD_NUMBERS = st.sampled_from([math.nan, math.inf, -math.inf, -1.0, -1e300, 0.0, 1e300])
+BAD_VALUES = st.one_of(
+    BAD_NUMBERS,
+    st.sampled_from(["", "0.001", "nan", "cg ", True, False, [], [1.0], {"a": 1}, 2**63 - 1, -(2**63)]),
+)
+
+
+def _leaf_paths(doc):
+    return [p for p in _paths(doc) if not isinstance(_parent(doc, p)[p[-1]], (dict, list))]
+
+
+def _cli(args, capsys):
+    from dropsph_warp import cli
+
+    status = cli.main(args)
+    captured = capsys.readouterr()
+    return status, captured.err
+
+
+def _assert_clear_error(status, err, path):
+    assert "Traceback" not in err
+    assert status == 2, err
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("dropsph: error: "), err
+    assert str(path) in lines[0] or path.name in lines[0], err
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    base=st.sampled_from([BASE_3D, BASE_2D]),
+    index=st.integers(0, 10_000),
+    bad=BAD_VALUES,
+    more=st.lists(mutation, max_size=2),
+)
+def test_scene_files_with_bad_values_exit_2_with_one_line(tmp_path_factory, capsys, base, index, bad, more):
+    """NaN/inf/negative/zero/huge numbers and wrong types in any leaf (plus random mutations): `dropsph check`
+    either accepts the file or exits 2 with one line naming it; NaN and inf are never accepted."""
+    doc = copy.deepcopy(base)
+    for m in more:
+        _mutate(doc, m)
+    leaves = _leaf_paths(doc)
+    if leaves:
+        path = leaves[index % len(leaves)]
+        _parent(doc, path)[path[-1]] = bad
+    try:
+        text = to_toml(doc)
+    except TypeError:
+        return
+    f = tmp_path_factory.mktemp("bad") / "scene.toml"
+    f.write_text(text, encoding="utf-8")
+    status, err = _cli(["check", str(f)], capsys)
+    if status == 0 and not (isinstance(bad, float) and not math.isfinite(bad) and leaves):
+        return  # a valid scene (a mutation may well produce one)
+    _assert_clear_error(status, err, f)
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.one_of(st.binary(max_size=300), st.text(max_size=300).map(lambda t: t.encode("utf-8"))))
+def test_malformed_scene_files_exit_2_with_one_line(tmp_path_factory, capsys, data):
+    f = tmp_path_factory.mktemp("junk") / "junk.toml"
+    f.write_bytes(data)
+    status, err = _cli(["check", str(f)], capsys)
+    _assert_clear_error(status, err, f)
+
+
+HUGE = st.one_of(
+    # spacing so fine that the drop alone needs ~1e9 or more particles (or more than 2^31: the parser's limit)
+    st.floats(1e-8, 2.5e-6).map(lambda dx: {"numerics.particle_spacing": dx}),
+    # a plate under a domain of 10 m .. 10 km: billions of wall particles at dx = 0.25 mm
+    st.floats(10.0, 1e4).map(
+        lambda w: {"domain.lower": [-w, 0.0, -w], "domain.upper": [w, 0.04, w], "numerics.particle_spacing": 2.5e-4}
+    ),
+    # a pool of 1 .. 100 m^3
+    st.floats(1.0, 100.0).map(
+        lambda s: {
+            "domain.lower": [-s, 0.0, -s],
+            "domain.upper": [s, 1.0, s],
+            "fluid.0.shape": "box",
+            "fluid.0.lower": [-s, 0.0, -s],
+            "fluid.0.upper": [s, 0.5, s],
+            "solid": [],
+        }
+    ),
+)
+
+
+def _set_dotted(doc, key, value):
+    parts = key.split(".")
+    node = doc
+    for p in parts[:-1]:
+        node = node[int(p)] if isinstance(node, list) else node[p]
+    node[int(parts[-1]) if isinstance(node, list) else parts[-1]] = value
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(change=HUGE)
+def test_huge_scenes_are_refused_before_allocating(tmp_path_factory, capsys, change):
+    """`dropsph run` on a scene far beyond this machine's memory: exit 2 naming the estimate, no allocation."""
+    doc = copy.deepcopy(BASE_3D)
+    doc["fluid"] = [dict(doc["fluid"][0])]
+    doc["solid"] = [dict(doc["solid"][0])]
+    doc["physics"]["wetting"] = "none"
+    for k, v in change.items():
+        if k == "solid":
+            doc["solid"] = v
+        else:
+            _set_dotted(doc, k, v)
+    if doc["fluid"][0]["shape"] == "box":
+        for k in ("center", "radius", "velocity"):
+            doc["fluid"][0].pop(k, None)
+    if not doc["solid"]:
+        del doc["solid"]
+    d = tmp_path_factory.mktemp("huge")
+    f = d / "huge.toml"
+    f.write_text(to_toml(doc), encoding="utf-8")
+    status, err = _cli(["run", str(f), "--device", "cpu", "--quiet", "--out", str(d / "huge.usdc")], capsys)
+    _assert_clear_error(status, err, f)
+    assert "particles" in err and ("is free" in err or "at most" in err), err
+    assert not (d / "huge.usdc").exists()

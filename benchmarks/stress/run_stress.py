@@ -1,0 +1,167 @@
+"""Stability stress grid: run every case of :mod:`benchmarks.stress.cases`, print a table, write JSON and a plot.
+
+    python -m benchmarks.stress.run_stress [--device cpu|cuda] [--dims 2 3] [--steps 400] [--full]
+                                           [--time-budget S] [--long-budget S] [--tag NAME]
+
+Writes benchmarks/results/stress_<tag>.json and stress_<tag>.png (energy E(t)/E(0) and volume per case).
+``--full`` adds the 20 000-step runs (2D). The CPU subset of the README:
+``python -m benchmarks.stress.run_stress --device cpu --dims 2 --steps 400 --tag cpu``; the full grid on a GPU:
+``python -m benchmarks.stress.run_stress --device cuda --dims 2 3 --steps 400 --steps-3d 200 --full --tag h100``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import math
+import time
+from dataclasses import asdict
+
+import warp as wp
+
+from benchmarks.common import RESULTS, device_name, markdown_table, write_json
+from benchmarks.stress.cases import grid, run_case
+
+COLUMNS = [
+    "group",
+    "case",
+    "dim",
+    "outcome",
+    "steps",
+    "t [ms]",
+    "particles",
+    "NaN",
+    "volume drift",
+    "bulk density error",
+    "E growth",
+    "PPE converged",
+    "PPE it mean/max",
+    "retries ppe/nan/jump",
+    "reason",
+]
+
+
+def row(r) -> dict:
+    ret = r.retries or {}
+    return {
+        "group": r.group,
+        "case": r.name,
+        "dim": f"{r.dimension}D",
+        "outcome": r.outcome,
+        "steps": r.steps,
+        "t [ms]": r.simulated_time * 1e3,
+        "particles": f"{r.particles}" + (f" (-{r.overlap_removed} overlap)" if r.overlap_removed else ""),
+        "NaN": r.nan,
+        "volume drift": f"{r.volume_drift:.2%}",
+        "bulk density error": f"{r.density_error:.3f}",
+        "E growth": "none" if r.energy_growth <= 0 else f"{r.energy_growth:+.2%}",
+        "PPE converged": f"{r.ppe_converged:.0%}",
+        "PPE it mean/max": f"{r.ppe_iterations_mean:.1f}/{r.ppe_iterations_max}",
+        "retries ppe/nan/jump": "/".join(
+            str(ret.get(k, 0)) for k in ("ppe_not_converged", "non_finite", "velocity_jump")
+        )
+        if ret
+        else "off",
+        "reason": _short(r.reason),
+    }
+
+
+def _short(reason: str, limit: int = 110) -> str:
+    reason = reason.replace("|", "/")
+    return reason if len(reason) <= limit else reason[: limit - 3] + "..."
+
+
+def plot(results, path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dropsph_warp.io.atomic import atomic_open
+
+    groups = sorted({(r.dimension, r.group) for r in results}, key=lambda g: (g[0], g[1]))
+    cols = 3
+    rows_n = math.ceil(len(groups) / cols)
+    fig, axes = plt.subplots(rows_n, cols, figsize=(5 * cols, 3.2 * rows_n), squeeze=False)
+    for ax, (dim, group) in zip(axes.flat, groups, strict=False):
+        for r in results:
+            if r.dimension == dim and r.group == group:
+                s = r.series
+                e0 = s["energy"][0] or 1.0
+                style = "-" if r.outcome == "finished" else ":"
+                ax.plot(s["step"], [e / e0 for e in s["energy"]], style, label=f"{r.name} ({r.outcome})")
+        ax.set_title(f"{group} ({dim}D)")
+        ax.set_xlabel("step")
+        ax.set_ylabel("E / E(0)")
+        ax.set_ylim(0.0, 1.3)
+        ax.axhline(1.0, color="k", lw=0.5)
+        ax.legend(fontsize=7)
+    for ax in list(axes.flat)[len(groups) :]:
+        ax.axis("off")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    with atomic_open(path, "wb", suffix=".png") as fh:
+        fh.write(buf.getvalue())
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--dims", type=int, nargs="+", default=[2], choices=[2, 3])
+    ap.add_argument("--steps", type=int, default=400, help="steps per 2D case (the long runs have their own)")
+    ap.add_argument("--steps-3d", type=int, default=200, help="steps per 3D case")
+    ap.add_argument("--full", action="store_true", help="add the 20k-step runs (2D)")
+    ap.add_argument("--quick", action="store_true", help="only the quick CI subset")
+    ap.add_argument("--time-budget", type=float, default=math.inf, help="wall seconds for all normal cases")
+    ap.add_argument("--long-budget", type=float, default=math.inf, help="wall seconds per 20k-step case")
+    ap.add_argument("--tag", default=None)
+    args = ap.parse_args(argv)
+    wp.config.quiet = True
+    wp.config.log_level = 30  # no per-module load lines
+    wp.init()
+    device = str(wp.get_device(args.device))
+    tag = args.tag or ("cpu" if device == "cpu" else "cuda")
+    t_start = time.perf_counter()
+    plan = []
+    for dim in args.dims:
+        cases = [c for c in grid(dim, full=args.full and dim == 2) if c.quick or not args.quick]
+        plan += [(c, dim) for c in cases]
+    normal = [p for p in plan if p[0].steps is None]
+    long_cases = [p for p in plan if p[0].steps is not None]
+    results = []
+    left = args.time_budget
+    for i, (case, dim) in enumerate(normal):
+        budget = left / (len(normal) - i)
+        t0 = time.perf_counter()
+        steps = args.steps if dim == 2 else args.steps_3d
+        results.append(run_case(case, dim, device, steps=steps, budget=budget))
+        left -= time.perf_counter() - t0
+        r = results[-1]
+        print(f"[{time.perf_counter() - t_start:6.1f} s] {dim}D {case.name}: {r.outcome} ({r.steps} steps)", flush=True)
+    for case, dim in long_cases:
+        results.append(run_case(case, dim, device, budget=args.long_budget))
+        r = results[-1]
+        print(f"[{time.perf_counter() - t_start:6.1f} s] {dim}D {case.name}: {r.outcome} ({r.steps} steps)", flush=True)
+    card = device_name(device)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    data = {
+        "device": device,
+        "card": card,
+        "wall_time": time.perf_counter() - t_start,
+        "args": vars(args),
+        "cases": [asdict(r) for r in results],
+    }
+    json_path = write_json(RESULTS / f"stress_{tag}.json", data)
+    table = markdown_table([row(r) for r in results], COLUMNS)
+    print(f"\nstress grid on {card} ({device}), {time.perf_counter() - t_start:.0f} s\n")
+    print(table)
+    png_path = RESULTS / f"stress_{tag}.png"
+    plot(results, png_path)
+    print(f"\nwrote {json_path} and {png_path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
