@@ -45,7 +45,11 @@ def step_plan(spec: SceneSpec) -> list[PlanStage]:
     stages = [
         PlanStage("neighbors", ("count_neighbors", "array_scan", "fill_neighbors"), "hash grid -> neighbour list"),
         PlanStage("geometry", ("compute_geometry",), "density, div r, colour gradient, renormalisation"),
-        PlanStage("free_surface", ("compute_free_surface",), "Dirichlet rows of the PPE"),
+        PlanStage(
+            "free_surface",
+            ("compute_free_surface",),
+            "surface tension, metrics" if spec.numerics.scheme == "wcsph" else "Dirichlet rows of the PPE",
+        ),
     ]
     if any(g != 0.0 for g in spec.physics.gravity):
         stages.append(PlanStage("gravity", ("apply_gravity",), f"g = {spec.physics.gravity} m/s^2"))
@@ -53,7 +57,21 @@ def step_plan(spec: SceneSpec) -> list[PlanStage]:
         stages.append(PlanStage("clear_acceleration", ("clear_vec3",), "no gravity"))
     for term in active_terms(spec):
         stages.append(PlanStage(term.name, term.kernel_names, term.citation))
-    stages.append(PlanStage("time_step", ("compute_step_maxima",), "adaptive dt, NaN guard"))
+    stages += _wcsph_stages(spec) if spec.numerics.scheme == "wcsph" else _isph_stages(spec)
+    if spec.numerics.step_retries > 0:
+        stages.append(
+            PlanStage(
+                "step_guard",
+                ("compute_state_check",),
+                f"reject and retry (up to {spec.numerics.step_retries}x at half dt): PPE, NaN, velocity jump",
+            )
+        )
+    return stages
+
+
+def _isph_stages(spec: SceneSpec) -> list[PlanStage]:
+    """The projection tail of a step (dropsph_warp/solver.py): dt, prediction, PPE, correction."""
+    stages = [PlanStage("time_step", ("compute_step_maxima",), "adaptive dt, NaN guard")]
     stages.append(PlanStage("predict", ("integrate_velocity",), "u* = u + dt a"))
     stages.append(PlanStage("ppe_system", ("compute_ppe_system",), "source, diagonal, wall ghosts"))
     solve = solver_kernels(spec.numerics.pressure_solver)
@@ -68,14 +86,23 @@ def step_plan(spec: SceneSpec) -> list[PlanStage]:
     stages.append(PlanStage("integrate", ("integrate_positions",), "x = x + dt u, wall guard"))
     if spec.numerics.shifting > 0.0:
         stages.append(PlanStage("shifting", ("apply_shifting",), f"Lind 2012, A = {spec.numerics.shifting:g}"))
-    if spec.numerics.step_retries > 0:
-        stages.append(
-            PlanStage(
-                "step_guard",
-                ("compute_state_check",),
-                f"reject and retry (up to {spec.numerics.step_retries}x at half dt): PPE, NaN, velocity jump",
-            )
-        )
+    return stages
+
+
+def _wcsph_stages(spec: SceneSpec) -> list[PlanStage]:
+    """The weakly compressible tail of a step (dropsph_warp/wcsph_solver.py): no pressure solve."""
+    stages = [
+        PlanStage("time_step", ("compute_step_maxima",), "acoustic CFL dt = cfl dx / (c0 + |u|max), NaN guard"),
+        PlanStage(
+            "wcsph_rates",
+            ("eval_wcsph_rates",),
+            "Tait p(rho), symmetric pressure force, continuity + delta-SPH, artificial viscosity",
+        ),
+        PlanStage("integrate_wcsph", ("integrate_wcsph_state",), "u, rho: symplectic Euler"),
+        PlanStage("integrate", ("integrate_positions",), "x = x + dt u, wall guard"),
+    ]
+    if spec.numerics.shifting > 0.0:
+        stages.append(PlanStage("shifting", ("apply_shifting",), f"Lind 2012, A = {spec.numerics.shifting:g}"))
     return stages
 
 
@@ -86,7 +113,8 @@ def planned_kernels(spec: SceneSpec) -> set[str]:
 
 def describe_plan(spec: SceneSpec) -> str:
     """A human-readable step plan (``dropsph plan SCENE.toml``)."""
-    lines = [f"step plan for {spec.name!r} ({spec.dimension}D, solver {spec.numerics.pressure_solver}):"]
+    how = "WCSPH, no pressure solve" if spec.numerics.scheme == "wcsph" else f"solver {spec.numerics.pressure_solver}"
+    lines = [f"step plan for {spec.name!r} ({spec.dimension}D, {how}):"]
     for i, stage in enumerate(step_plan(spec), 1):
         lines.append(f"{i:3d}. {stage.name:<24} {', '.join(stage.kernels):<60} # {stage.reason}")
     return "\n".join(lines)

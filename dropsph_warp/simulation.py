@@ -20,6 +20,15 @@ from .solver import SimulationError, Solver, StepInfo
 from .spec import SceneSpec
 
 
+def make_solver(model: Model, record_launches: bool = False):
+    """The step of the scene's ``numerics.scheme``: :class:`Solver` (ISPH) or the WCSPH baseline."""
+    if model.spec.numerics.scheme == "wcsph":
+        from .wcsph_solver import WcsphSolver
+
+        return WcsphSolver(model, record_launches=record_launches)
+    return Solver(model, record_launches=record_launches)
+
+
 class Simulation:
     """A running simulation of one scene on one Warp device.
 
@@ -37,11 +46,14 @@ class Simulation:
         check_memory(spec, wp.get_device(device))  # refuse before allocating what cannot fit
         self.model: Model = build_model(spec, device)
         self.initial_overlap_removed = self._resolve_initial_overlaps()
-        self.solver = Solver(self.model, record_launches=record_launches)
         retries = spec.numerics.step_retries
         self.guard: StepGuard | None = StepGuard(self.model, retries) if retries > 0 else None
+        self.solver = make_solver(self.model, record_launches=record_launches)
         self._state = self.model.state()
         self._next = self.model.state()
+        initialize = getattr(self.solver, "initialize_state", None)  # the WCSPH scheme's hydrostatic start
+        if initialize is not None:
+            initialize(self._state)
         self.time = 0.0
         self.frame = 0
         self.steps = 0
