@@ -1,4 +1,4 @@
-"""Command-line interface: ``dropsph check | run | plan | wedge | preview``.
+"""Command-line interface: ``dropsph check | run | plan | wedge | preview | bench``.
 
 Input problems (bad scene files, bad ``--set``, missing files) are printed as one line,
 ``dropsph: error: <message>``, on stderr with exit status 2 and no traceback; argparse usage errors also
@@ -109,6 +109,22 @@ def build_parser() -> argparse.ArgumentParser:
     p_preview.add_argument("--azimuth", type=float, default=30.0, help="view azimuth about the up axis [deg]")
     p_preview.add_argument("--elevation", type=float, default=25.0, help="view elevation [deg]")
     p_preview.add_argument("--no-mp4", dest="mp4", action="store_false", help="PNG frames only")
+
+    p_bench = sub.add_parser(
+        "bench",
+        help="speed-accuracy frontier of the validation cases, ISPH and WCSPH (needs a source checkout)",
+        description="Runs benchmarks/frontier: every validation case over resolution, PPE solver and tolerance, "
+        "support ratio, CFL number and the WCSPH baseline; writes frontier_<tag>.json/.md/_<case>.png.",
+    )
+    bench_mode = p_bench.add_mutually_exclusive_group()
+    bench_mode.add_argument("--quick", action="store_true", help="small CPU sizes (minutes)")
+    bench_mode.add_argument("--smoke", action="store_true", help="one coarse run per case (the CI smoke test)")
+    p_bench.add_argument("--device", type=_device, default="cpu", help="Warp device: cpu, cuda or cuda:N")
+    p_bench.add_argument("--cases", nargs="*", default=None, metavar="CASE", help="subset of the cases")
+    p_bench.add_argument("--budget", type=float, default=None, help="wall-time budget [s]; later runs are skipped")
+    p_bench.add_argument("--out", metavar="DIR", default=None, help="output folder (default benchmarks/results)")
+    p_bench.add_argument("--tag", default=None, help="file tag (default <device>-<mode>)")
+    p_bench.add_argument("--no-plots", action="store_true", help="no PNGs")
 
     p_wedge = sub.add_parser(
         "wedge",
@@ -395,7 +411,35 @@ def _cmd_wedge(args: argparse.Namespace) -> int:
     return EXIT_RUNTIME if failed or result.stage_problems else EXIT_OK
 
 
-_COMMANDS = {"check": _cmd_check, "run": _cmd_run, "plan": _cmd_plan, "wedge": _cmd_wedge, "preview": _cmd_preview}
+def _cmd_bench(args: argparse.Namespace) -> int:
+    root = Path(__file__).resolve().parent.parent
+    if not (root / "benchmarks" / "frontier" / "sweep.py").is_file():
+        raise InputError(f"dropsph bench needs a source checkout: no benchmarks/frontier under {root}")
+    if str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+    from benchmarks.frontier.cases import CASES
+    from benchmarks.frontier.sweep import run_sweep
+
+    unknown = [c for c in args.cases or [] if c not in CASES]
+    if unknown:
+        raise InputError(f"--cases {' '.join(unknown)}: unknown case; allowed: {', '.join(CASES)}")
+    import warp as wp
+
+    if args.device.startswith("cuda") and not wp.is_cuda_available():
+        raise InputError(f"--device {args.device}: no CUDA device is available here (use --device cpu)")
+    mode = "quick" if args.quick else "smoke" if args.smoke else "full"
+    result = run_sweep(mode, args.device, args.cases, args.budget, args.out, args.tag, plots=not args.no_plots)
+    return EXIT_OK if any(r.get("status") == "ok" for r in result["runs"]) else EXIT_RUNTIME
+
+
+_COMMANDS = {
+    "check": _cmd_check,
+    "run": _cmd_run,
+    "plan": _cmd_plan,
+    "wedge": _cmd_wedge,
+    "preview": _cmd_preview,
+    "bench": _cmd_bench,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

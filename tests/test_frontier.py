@@ -1,0 +1,66 @@
+"""The frontier benchmark suite (benchmarks/frontier) as a smoke test of itself: every case of the --smoke
+sweep yields a finite error (never a wall-time assertion), and the analysis helpers on known data."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from benchmarks.frontier.sweep import (
+    convergence_order,
+    pareto_front,
+    plan_runs,
+    run_sweep,
+    wcsph_time_at_error,
+)
+from dropsph_warp.cli import main as cli_main
+
+
+def test_smoke_sweep_gives_every_case_a_finite_error(tmp_path):
+    result = run_sweep("smoke", "cpu", out_dir=tmp_path, tag="smoke", plots=False, log=lambda *_: None)
+    runs = result["runs"]
+    assert {r["case"] for r in runs} == {"hydrostatic", "laplace", "oscillation", "sessile", "impact"}
+    assert {r["scheme"] for r in runs} == {"isph", "wcsph"}
+    for r in runs:
+        assert r["status"] == "ok", r
+        assert math.isfinite(r["error"]) and r["error"] >= 0, r
+        assert r["steps"] > 0 and r["particles"] > 0 and r["time_s"] > 0
+        assert r["card"] and r["device"] == "cpu"
+    saved = json.loads((tmp_path / "frontier_smoke.json").read_text())
+    assert len(saved["runs"]) == len(runs) and set(saved["analysis"]) == {r["case"] for r in runs}
+    assert (tmp_path / "frontier_smoke.md").read_text().startswith("# Speed-accuracy frontier")
+
+
+def test_pareto_front_and_convergence_order_on_known_points():
+    pts = [(1.0, 0.5), (2.0, 0.2), (3.0, 0.3), (4.0, 0.05), (0.5, 1.0), (5.0, 0.05)]
+    assert pareto_front(pts) == [4, 0, 1, 3]  # (3, 0.3) and (5, 0.05) are dominated
+    rows = [
+        {"case": "c", "config": "isph-cg-1e-4", "status": "ok", "level": lv, "error": 2.0 * lv**-2.0}
+        for lv in (8, 16, 32)
+    ]
+    assert convergence_order(rows, "c", "isph-cg-1e-4") == pytest.approx(2.0)
+
+
+def test_wcsph_time_at_error_interpolates_log_log():
+    rows = [
+        {"case": "c", "config": "wcsph", "status": "ok", "error": 0.1, "time_s": 1.0},
+        {"case": "c", "config": "wcsph", "status": "ok", "error": 0.01, "time_s": 100.0},
+    ]
+    assert wcsph_time_at_error(rows, "c", math.sqrt(0.1 * 0.01)) == pytest.approx(10.0)
+    assert wcsph_time_at_error(rows, "c", 0.5) is None  # outside WCSPH's range: no extrapolation
+
+
+def test_full_plan_sweeps_every_factor():
+    runs = plan_runs("full", ["impact"])
+    configs = {r[3].name for r in runs}
+    assert len({r[2] for r in runs}) >= 3  # resolution levels
+    assert {"isph-cg-1e-4", "isph-jacobi-1e-4", "isph-cg-1e-3", "isph-cg-1e-5", "isph-h2", "wcsph"} <= configs
+    assert {"isph-cfl0.1", "isph-cfl0.5"} <= configs
+
+
+def test_bench_cli_rejects_unknown_case(capsys):
+    assert cli_main(["bench", "--smoke", "--cases", "sloshing"]) == 2
+    err = capsys.readouterr().err
+    assert "--cases sloshing: unknown case; allowed: hydrostatic, laplace, oscillation, sessile, impact" in err
