@@ -149,6 +149,8 @@ def dask_executor(
             WorkerInfo(addr, r["host"], tuple(GpuInfo(*g) for g in r["gpus"])) for addr, r in sorted(reports.items())
         ]
         device_map = assign_devices(infos)
+        if device == "cuda" and all(d == "cpu" for d in device_map.values()):
+            raise InputError("--device cuda: no worker of the Dask cluster sees a CUDA device (use --device cpu)")
         executor = client.get_executor(pure=False)
         yield ExecutorHandle(executor, "dask", infos, device_map, address=client.scheduler.address)
         executor.shutdown(wait=True)

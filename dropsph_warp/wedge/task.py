@@ -12,6 +12,7 @@ metrics files it names still exist.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import socket
@@ -116,7 +117,9 @@ def run_variant(task: Mapping[str, Any], device_map: Mapping[str, str] | None = 
         if done.exists():
             done.unlink()  # a stale marker (another scene) must not survive a failed re-run
         folder.mkdir(parents=True, exist_ok=True)
-        run = run_scene(task["spec"], device=device, progress=False)
+        # the default device too, so that nothing of this variant lands on another worker's GPU (cuda:0)
+        with wp.ScopedDevice(device) if device else contextlib.nullcontext():
+            run = run_scene(task["spec"], device=device, progress=False)
         result.update(_device_facts(run.device))
         result.update(
             status="ok",
