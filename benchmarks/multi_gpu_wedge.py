@@ -15,7 +15,8 @@ kernel cache (the workers then only load them).  While each wedge runs, ``nvidia
 0.5 s (utilisation and memory per GPU).  Logged per variant: Dask worker, Warp device id, GPU PCI bus
 id, start and end.  Printed: the per-variant log, a per-GPU table (variants, busy seconds, peak
 utilisation) and the comparison (wall time end to end, including the cluster start; the span from the
-first variant's start to the last one's end; speed-up and efficiency per GPU).  Written:
+first variant's start to the last one's end; speed-up and efficiency per GPU; the mean time of each
+worker's first variant, which includes the worker's start, against that of the later ones).  Written:
 ``benchmarks/results/multi_gpu_wedge_<tag>.json`` and ``.png`` (a timeline of the variants per device
 for both runs).  The caches go to ``--work`` (default: a temporary folder, removed unless ``--keep``).
 
@@ -157,6 +158,12 @@ def _run(
         )
     ok = [r for r in rows if r["status"] == "ok"]
     span = max(r["finished"] for r in ok) - min(r["started"] for r in ok) if ok else float("nan")
+    # a worker's first variant also pays its start (Python, Warp, kernel loading, CUDA context)
+    first, later = [], []
+    for w in {r["worker"] for r in ok}:
+        mine = sorted((r for r in ok if r["worker"] == w), key=lambda r: r["started"])
+        first.append(mine[0]["wall_time"])
+        later += [r["wall_time"] for r in mine[1:]]
     return {
         "label": label,
         "workers": len(result.assignment) - sum(a.startswith("note") for a in result.assignment),
@@ -166,6 +173,8 @@ def _run(
         "wall_s": wall,
         "span_s": span,
         "variant_time_sum_s": sum(r["wall_time"] or 0.0 for r in ok),
+        "first_variant_mean_s": sum(first) / len(first) if first else None,
+        "later_variant_mean_s": sum(later) / len(later) if later else None,
         "smi": getattr(smi, "samples", []),
         "stage_problems": result.stage_problems,
     }
@@ -309,6 +318,8 @@ def main(argv=None) -> int:
                 "sum_variant_s": r["variant_time_sum_s"],
                 "speedup_span": base["span_s"] / r["span_s"],
                 "speedup_end_to_end": base["wall_s"] / r["wall_s"],
+                "first_variant_mean_s": r["first_variant_mean_s"],
+                "later_variant_mean_s": r["later_variant_mean_s"],
             }
         )
     n_dev = max(n_gpu, 1) if device == "cuda" else args.cpu_workers
@@ -343,6 +354,8 @@ def main(argv=None) -> int:
                 "speedup_span",
                 "speedup_end_to_end",
                 "efficiency_span",
+                "first_variant_mean_s",
+                "later_variant_mean_s",
             ],
         )
     )
