@@ -47,6 +47,7 @@ def wall_ghost_offset(
     rest_density: float,
     dt: float,
     two_sided: bool,
+    gravity_magnitude: float,
 ):
     """p_w - p_i: Neumann part along the wall normal, lagged tangential gradient along the wall."""
     normal_speed = wp.dot(ui, nw)
@@ -54,6 +55,15 @@ def wall_ghost_offset(
         normal_speed = wp.min(normal_speed, 0.0)
     d = xw - xi
     tangential = grad_prev - wp.dot(grad_prev, nw) * nw
+    if not two_sided:
+        # A free-surface particle's own lagged gradient feeds back into itself through its ghosts: a lone
+        # particle on a wall kept its gradient and slid at constant speed for ever.  The only tangential
+        # gradient a free surface at a wall sustains is hydrostatic, so it is capped at 2 rho0 |g| (a side
+        # wall's hydrostatic profile passes, a zero-gravity drop gets none).
+        limit = 2.0 * rest_density * gravity_magnitude
+        tl = wp.length(tangential)
+        if tl > limit:
+            tangential = tangential * (limit / tl)
     return rest_density / dt * normal_speed * wp.dot(nw, d) + wp.dot(tangential, d)
 
 
@@ -121,7 +131,9 @@ def compute_ppe_system(
                 if particle_free_surface[j] != 0:
                     dirichlet += a * surface_pressure[j]
         else:
-            wall += a * wall_ghost_offset(xi, ui, grad_prev, xj, wall_normal[j - params.fluid_count], rho0, dt, True)
+            wall += a * wall_ghost_offset(
+                xi, ui, grad_prev, xj, wall_normal[j - params.fluid_count], rho0, dt, True, wp.length(params.gravity)
+            )
     compression = particle_density[i] / rho0 - 1.0
     if near_surface != 0:
         compression = wp.max(compression, 0.0)
@@ -271,6 +283,7 @@ def apply_pressure_correction(
     pi = pressure[i]
     rho0 = params.rest_density
     two_sided = particle_free_surface[i] == 0
+    g_mag = wp.length(params.gravity)
     grad_prev = particle_pressure_grad[i]
     g = wp.vec3(0.0)
     start = neighbor_start[i]
@@ -283,7 +296,9 @@ def apply_pressure_correction(
         if j < params.fluid_count:
             dp = pressure[j] - pi
         else:
-            dp = wall_ghost_offset(xi, ui, grad_prev, xj, wall_normal[j - params.fluid_count], rho0, dt, two_sided)
+            dp = wall_ghost_offset(
+                xi, ui, grad_prev, xj, wall_normal[j - params.fluid_count], rho0, dt, two_sided, g_mag
+            )
         g += params.volume * dp * cubic_grad(rij, r, params.support, params.kernel_norm)
     grad_p = particle_renorm[i] * g
     particle_pressure_grad[i] = grad_p

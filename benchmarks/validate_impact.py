@@ -1,0 +1,143 @@
+"""Droplet-impact validation (physics.md §5.4): maximum spreading factor beta_max = D_max / D0 in 3D.
+
+    python -m benchmarks.validate_impact [--device cuda:0] [--r-over-dx 8 12] [--cases 30:200 100:400 200:500]
+
+A drop of diameter D0 = 4 mm hits a plate at U = 1 m/s; sigma and mu are set from the case's Weber and
+Reynolds numbers (We = rho U^2 D0 / sigma, Re = rho U D0 / mu), gravity off so only We and Re matter,
+surface tension by the Laplace-pressure model, theta = 90 deg (no wetting model: the PPE's one-sided wall
+condition lets the liquid leave the plate freely, which is the neutral wall).  The Reynolds numbers
+keep K = sqrt(We) Re^(1/4) < 57.7 (deposition, no splashing) and stay where the Laplace-pressure model is
+stable (mu / sqrt(rho sigma dx) >= ~0.1, see README "Surface tension").  D(t) is measured every 0.1 ms
+with ``metrics.spread_diameter`` (particles within 2 dx of the plate) until 3 D0 / U; beta_max is its
+maximum.  Pass line: beta_max inside the band of the three correlations of
+``metrics.beta_max_correlations`` (Pasandideh-Fard 1996, Laan 2014, Scheller & Bousfield 1995), widened
+by +-dx / D0 (the diameter is measured to a particle), and increasing with We.  Prints a table and writes
+benchmarks/results/impact_<device>.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.common import RESULTS, device_name, markdown_table, write_json
+
+SCENES = Path(__file__).resolve().parents[1] / "scenes"
+DIAMETER = 0.004  # m
+SPEED = 1.0  # m/s
+DENSITY = 1000.0  # kg/m^3
+DEFAULT_CASES = ((30.0, 200.0), (100.0, 400.0), (200.0, 500.0))  # (We, Re)
+
+
+def impact_overrides(we: float, re: float, r_over_dx: float) -> list[str]:
+    """--set overrides of droplet_on_plate.toml for one (We, Re) impact at resolution R/dx."""
+    sigma = DENSITY * SPEED**2 * DIAMETER / we
+    mu = DENSITY * SPEED * DIAMETER / re
+    dx = 0.5 * DIAMETER / r_over_dx
+    half = 2.6 * DIAMETER  # room for beta up to ~5
+    return [
+        f"physics.surface_tension={sigma}",
+        f"physics.viscosity={mu}",
+        'physics.surface_tension_model="laplace_pressure"',
+        "physics.gravity=[0.0, 0.0, 0.0]",
+        f"numerics.particle_spacing={dx}",
+        f"domain.lower=[{-half}, 0.0, {-half}]",
+        f"domain.upper=[{half}, {1.5 * DIAMETER}, {half}]",
+        f"fluid.0.radius={0.5 * DIAMETER}",
+        f"fluid.0.center=[0.0, {0.5 * DIAMETER + 0.6 * dx}, 0.0]",
+        f"fluid.0.velocity=[0.0, {-SPEED}, 0.0]",
+    ]
+
+
+def impact(we: float, re: float, r_over_dx: float, device: str | None, t_end_over_tc: float = 3.0) -> dict:
+    """Run one impact and return beta_max, the correlation band and run statistics."""
+    from dropsph_warp import Simulation
+    from dropsph_warp.metrics import beta_max_correlations, spread_diameter
+
+    sim = Simulation.from_scene(
+        SCENES / "droplet_on_plate.toml", device=device, overrides=impact_overrides(we, re, r_over_dx)
+    )
+    dx = sim.spec.numerics.particle_spacing
+    t_end = t_end_over_tc * DIAMETER / SPEED
+    t0 = time.perf_counter()
+    times, diameters = [], []
+    error = None
+    try:
+        while sim.time < t_end - 1e-12:
+            sim.advance(1.0e-4)
+            times.append(sim.time)
+            diameters.append(spread_diameter(sim.positions(), [0, 0, 0], [0, 1, 0], dx, 2.0, 3))
+    except Exception as exc:  # a blow-up is a result of the study, reported in the table
+        error = str(exc).splitlines()[0][:200]
+    wall = time.perf_counter() - t0
+    d = np.asarray(diameters) if diameters else np.zeros(1)
+    beta = float(d.max() / DIAMETER)
+    band = beta_max_correlations(we, re, 90.0)
+    tol = dx / DIAMETER
+    k = math.sqrt(we) * re**0.25
+    return {
+        "case": "impact",
+        "We": we,
+        "Re": re,
+        "K_splash": k,
+        "R_over_dx": r_over_dx,
+        "particles": sim.fluid_count,
+        "beta_max": beta,
+        "t_beta_max_ms": float(times[int(d.argmax())] * 1e3) if times else float("nan"),
+        "band_min": band["min"],
+        "band_max": band["max"],
+        "pasandideh_fard_1996": band["pasandideh_fard_1996"],
+        "laan_2014": band["laan_2014"],
+        "scheller_bousfield_1995": band["scheller_bousfield_1995"],
+        "in_band": bool(band["min"] - tol <= beta <= band["max"] + tol),
+        "lost_particles": sim.removed_count,
+        "steps": sim.steps,
+        "ppe_iterations_mean": sim.ppe_iterations_total / max(sim.steps, 1),
+        "wall_s": wall,
+        "error": error,
+        "diameter_history_mm": [float(x * 1e3) for x in d],
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--device", default=None)
+    ap.add_argument("--r-over-dx", type=float, nargs="+", default=[8.0])
+    ap.add_argument("--cases", nargs="+", default=[f"{w:g}:{r:g}" for w, r in DEFAULT_CASES], help="We:Re pairs")
+    ap.add_argument("--tag", default=None, help="results file suffix (default: the device kind)")
+    args = ap.parse_args(argv)
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.init()
+    device = args.device or str(wp.get_device())
+    rows = []
+    for r_over_dx in args.r_over_dx:
+        for case in args.cases:
+            we, re = (float(v) for v in case.split(":"))
+            row = impact(we, re, r_over_dx, device)
+            rows.append(row)
+            print(
+                f"We={we:g} Re={re:g} R/dx={r_over_dx:g}: beta_max={row['beta_max']:.3f} "
+                f"band [{row['band_min']:.3f}, {row['band_max']:.3f}] in_band={row['in_band']} "
+                f"({row['steps']} steps, {row['wall_s']:.1f} s){' ERROR ' + row['error'] if row['error'] else ''}",
+                flush=True,
+            )
+    for r_over_dx in args.r_over_dx:
+        betas = [r["beta_max"] for r in rows if r["R_over_dx"] == r_over_dx]
+        print(f"R/dx={r_over_dx:g}: beta_max increasing with We: {all(np.diff(betas) > 0)}")
+    cols = ["We", "Re", "K_splash", "R_over_dx", "particles", "beta_max", "band_min", "band_max", "in_band",
+            "t_beta_max_ms", "lost_particles", "steps", "ppe_iterations_mean", "wall_s"]
+    print(markdown_table(rows, cols))
+    tag = args.tag or ("cuda" if wp.get_device(device).is_cuda else "cpu")
+    out = write_json(RESULTS / f"impact_{tag}.json", {"device": device_name(device), "runs": rows})
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
