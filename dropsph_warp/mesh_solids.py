@@ -268,43 +268,60 @@ def sphere_mesh_gap(center, radius: float, geo: MeshGeometry) -> float:
 # ------------------------------------------------------------------------------------------------- sampling (Warp)
 
 
+class MeshQuery:
+    """A ``wp.Mesh`` of a :class:`MeshGeometry` (BVH built once) answering signed-distance queries."""
+
+    def __init__(self, geo: MeshGeometry, device: str = "cpu"):
+        import warp as wp
+
+        self.geo = geo
+        self.device = device
+        with wp.ScopedDevice(device):
+            self.mesh = wp.Mesh(
+                points=wp.array(geo.vertices.astype(np.float32), dtype=wp.vec3),
+                indices=wp.array(geo.faces.astype(np.int32).reshape(-1), dtype=wp.int32),
+                support_winding_number=geo.closed,
+            )
+
+    def __call__(self, points: np.ndarray, max_dist: float):
+        """Signed distance [m] (negative on the solid side; 1e30 farther than ``max_dist``), face normal at
+        the closest point, and the distance's part along the surface [m], for (N,3) ``points``."""
+        import warp as wp
+
+        from .kernels.mesh_distance import mesh_signed_distance as kernel
+
+        geo = self.geo
+        n = len(points)
+        if n == 0:
+            return np.zeros(0), np.zeros((0, 3)), np.zeros(0)
+        with wp.ScopedDevice(self.device):
+            pts = wp.array(np.asarray(points, dtype=np.float32), dtype=wp.vec3)
+            sd = wp.empty(n, dtype=float)
+            nrm = wp.empty(n, dtype=wp.vec3)
+            lat = wp.empty(n, dtype=float)
+            face = wp.empty(n, dtype=wp.int32)
+            inputs = [self.mesh.id, pts, float(max_dist), int(geo.closed)]
+            wp.launch(kernel, n, inputs=inputs, outputs=[sd, nrm, lat, face])
+            sd, nrm, face = sd.numpy().astype(np.float64), nrm.numpy().astype(np.float64), face.numpy()
+            lat = lat.numpy().astype(np.float64)
+        # Warp works in float32 (~1e-9 m at cm scale); redo the distance to the closest face in float64 so a
+        # mesh plane reproduces the analytic plane's depths exactly
+        hit = np.flatnonzero(face >= 0)
+        if hit.size:
+            p = np.asarray(points, dtype=np.float64)[hit]
+            a, b, c = (geo.vertices[geo.faces[face[hit], k]] for k in range(3))
+            d = p - _closest_on_triangles(p, a, b, c)
+            fn = np.cross(b - a, c - a)
+            fn /= np.linalg.norm(fn, axis=1, keepdims=True)
+            sd[hit] = np.sign(sd[hit]) * np.linalg.norm(d, axis=1)
+            nrm[hit] = fn
+            lat[hit] = np.linalg.norm(d - np.einsum("ij,ij->i", d, fn)[:, None] * fn, axis=1)
+        return sd, nrm, lat
+
+
 def mesh_signed_distance(geo: MeshGeometry, points: np.ndarray, max_dist: float, device: str = "cpu"):
-    """Signed distance [m] (negative on the solid side; 1e30 farther than ``max_dist``), face normal at the
-    closest point, and the distance's part along the surface [m], for (N,3) ``points``."""
-    import warp as wp
-
-    from .kernels.mesh_distance import mesh_signed_distance as kernel
-
-    n = len(points)
-    if n == 0:
-        return np.zeros(0), np.zeros((0, 3)), np.zeros(0)
-    with wp.ScopedDevice(device):
-        mesh = wp.Mesh(
-            points=wp.array(geo.vertices.astype(np.float32), dtype=wp.vec3),
-            indices=wp.array(geo.faces.astype(np.int32).reshape(-1), dtype=wp.int32),
-            support_winding_number=geo.closed,
-        )
-        pts = wp.array(np.asarray(points, dtype=np.float32), dtype=wp.vec3)
-        sd = wp.empty(n, dtype=float)
-        nrm = wp.empty(n, dtype=wp.vec3)
-        lat = wp.empty(n, dtype=float)
-        face = wp.empty(n, dtype=wp.int32)
-        wp.launch(kernel, n, inputs=[mesh.id, pts, float(max_dist), int(geo.closed)], outputs=[sd, nrm, lat, face])
-        sd, nrm, lat, face = sd.numpy().astype(np.float64), nrm.numpy().astype(np.float64), lat.numpy(), face.numpy()
-    # Warp works in float32 (~1e-9 m at cm scale); redo the distance to the closest face in float64 so a mesh
-    # plane reproduces the analytic plane's depths exactly
-    hit = np.flatnonzero(face >= 0)
-    if hit.size:
-        p = np.asarray(points, dtype=np.float64)[hit]
-        a, b, c = (geo.vertices[geo.faces[face[hit], k]] for k in range(3))
-        d = p - _closest_on_triangles(p, a, b, c)
-        fn = np.cross(b - a, c - a)
-        fn /= np.linalg.norm(fn, axis=1, keepdims=True)
-        sd[hit] = np.sign(sd[hit]) * np.linalg.norm(d, axis=1)
-        nrm[hit] = fn
-        lat = lat.astype(np.float64)
-        lat[hit] = np.linalg.norm(d - np.einsum("ij,ij->i", d, fn)[:, None] * fn, axis=1)
-    return sd, nrm, lat.astype(np.float64)
+    """One-off :class:`MeshQuery`: signed distance [m], face normal, distance along the surface [m]."""
+    return MeshQuery(geo, device)(points, max_dist)
 
 
 def _frame_lattice(lo: np.ndarray, hi: np.ndarray, spacing: float) -> list[np.ndarray]:
@@ -313,6 +330,9 @@ def _frame_lattice(lo: np.ndarray, hi: np.ndarray, spacing: float) -> list[np.nd
         (np.arange(math.floor(lo[a] / spacing - 0.5), math.ceil(hi[a] / spacing - 0.5) + 1) + 0.5) * spacing
         for a in range(3)
     ]
+
+
+_BLOCK = 16  # lattice cells per block edge for the coarse cull
 
 
 def sample_mesh_solid(solid, domain, spacing: float, layers: int, margin: float, chunk: int = 1 << 20):
@@ -331,25 +351,47 @@ def sample_mesh_solid(solid, domain, spacing: float, layers: int, margin: float,
     corners = np.array(np.meshgrid(*[[dlo[a], dhi[a]] for a in range(3)], indexing="ij")).reshape(3, -1).T
     dloc = (corners - t) @ r
     lo, hi = np.maximum(lo, dloc.min(axis=0)), np.minimum(hi, dloc.max(axis=0))
+    empty = np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
     if (lo > hi).any():
-        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
+        return empty
+    query = MeshQuery(geo)
     ax = _frame_lattice(lo, hi, spacing)
-    plane = np.stack(np.meshgrid(ax[1], ax[2], indexing="ij"), axis=-1).reshape(-1, 2)
-    rows = max(1, chunk // max(len(plane), 1))
+    # coarse cull: only blocks of _BLOCK^3 cells whose centre is within band + half a block diagonal of the
+    # surface can hold solid points (a sheet through a large box touches few blocks)
+    blocks = [[a[k : k + _BLOCK] for k in range(0, len(a), _BLOCK)] for a in ax]
+    centres = np.stack(
+        np.meshgrid(*[[0.5 * (b[0] + b[-1]) for b in bl] for bl in blocks], indexing="ij"), axis=-1
+    ).reshape(-1, 3)
+    reach = band + 0.5 * math.sqrt(3.0) * _BLOCK * spacing + spacing
+    near = np.flatnonzero(query(t + centres @ r.T, reach)[0] < 1e29)
+    shape = [len(bl) for bl in blocks]
     out_p, out_n, out_d = [], [], []
-    for start in range(0, len(ax[0]), rows):
-        xs = ax[0][start : start + rows]
-        loc = np.concatenate([np.repeat(xs, len(plane))[:, None], np.tile(plane, (len(xs), 1))], axis=1)
-        world = t + loc @ r.T
-        inside = np.all((world >= dlo) & (world <= dhi), axis=1)
-        world = world[inside]
-        sd, nrm, lat = mesh_signed_distance(geo, world, band + spacing)
+    pending, count = [], 0
+
+    def flush():
+        world = t + np.concatenate(pending) @ r.T
+        world = world[np.all((world >= dlo) & (world <= dhi), axis=1)]
+        sd, nrm, lat = query(world, band + spacing)
         keep = (sd < 0.0) & (sd >= -band)
         if not geo.closed:
             keep &= lat <= 0.5 * spacing  # past the rim of an open sheet the point is beside it, not behind it
         out_p.append(world[keep])
-        out_n.append(nrm[keep] / np.linalg.norm(nrm[keep], axis=1, keepdims=True).clip(1e-30))
+        out_n.append(nrm[keep])
         out_d.append(-sd[keep])
+        pending.clear()
+
+    for b in near:
+        i, j, k = np.unravel_index(b, shape)
+        pts = np.stack(np.meshgrid(blocks[0][i], blocks[1][j], blocks[2][k], indexing="ij"), axis=-1).reshape(-1, 3)
+        pending.append(pts)
+        count += len(pts)
+        if count >= chunk:
+            flush()
+            count = 0
+    if pending:
+        flush()
+    if not out_p:
+        return empty
     return np.concatenate(out_p), np.concatenate(out_n), np.concatenate(out_d)
 
 
