@@ -59,6 +59,21 @@ def test_scene_hash_follows_the_scene_not_the_output_path(tmp_path):
     assert c.scene_hash != a.scene_hash
 
 
+def test_scene_hash_covers_mesh_file_contents(tmp_path):
+    import dataclasses
+
+    from dropsph_warp.spec import SolidSpec
+
+    mesh = tmp_path / "leaf.obj"
+    mesh.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    base = plan_wedge(SCENE, ["physics.viscosity=1e-3"], tmp_path / "w")[0].spec
+    spec = dataclasses.replace(base, solids=(*base.solids, SolidSpec(shape="mesh", name="leaf", file=str(mesh))))
+    before = scene_hash(spec)
+    assert scene_hash(spec) == before
+    mesh.write_text("v 0 0 0\nv 2 0 0\nv 0 1 0\nf 1 2 3\n")  # same path, other mesh
+    assert scene_hash(spec) != before
+
+
 @pytest.mark.parametrize(
     "varies, match",
     [

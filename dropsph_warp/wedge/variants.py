@@ -125,13 +125,21 @@ def _normal_key(key: str) -> str:
 
 
 def scene_hash(spec: SceneSpec) -> str:
-    """SHA-256 of the resolved scene as canonical JSON: every field but ``source`` and ``output.path``.
+    """SHA-256 of the resolved scene as canonical JSON: every field but ``source`` and ``output.path``,
+    plus the contents of mesh solids' files.
 
     The output path is left out so that a wedge folder can be moved and still be recognised as done.
     """
     data = asdict(spec)
     data.pop("source", None)
     data["output"].pop("path", None)
+    for solid in data.get("solids", ()):
+        # a mesh solid is its file's contents, not its name: an edited mesh reruns the variant
+        if solid.get("shape") == "mesh" and solid.get("file"):
+            try:
+                solid["file_sha256"] = hashlib.sha256(Path(solid["file"]).read_bytes()).hexdigest()
+            except OSError:
+                solid["file_sha256"] = None
     text = json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
