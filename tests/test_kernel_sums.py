@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import warp as wp
-from dropsph_warp.kernels.sph_kernels import cubic_grad, cubic_norm, cubic_w
 
+from dropsph_warp.kernels.sph_kernels import cubic_grad, cubic_norm, cubic_w
 from dropsph_warp.sampling import lattice_offsets
 
 
