@@ -72,7 +72,13 @@ class StepGuard:
 
     def restore(self, solver) -> None:
         for name, arr in solver.persistent_arrays().items():
-            wp.copy(arr, self._saved[name])
+            saved = self._saved[name]
+            if saved.shape == arr.shape:
+                wp.copy(arr, saved)
+            else:
+                # the failed step reallocated the solver's scratch for a new particle count (particles were
+                # removed before it) and so started from zeros: so does the retry
+                arr.zero_()
 
     # -- the check --------------------------------------------------------------------------------------
     def check(self, state_out, info, solver_launched: list | None = None) -> tuple[str | None, float]:

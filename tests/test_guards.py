@@ -98,6 +98,33 @@ def test_unconverged_ppe_is_retried_from_the_untouched_input_state():
     assert a.guard.scale == 0.25 * 1.25  # the controller keeps the backed-off dt and grows it back
 
 
+def test_a_retry_right_after_particles_were_removed():
+    """Removing particles makes the next step reallocate the solver's scratch; its retry must start from the
+    same (zeroed) lagged arrays as the failed attempt (found by the stress grid)."""
+    a, b = (
+        _guarded(
+            "scene.dimension=2",
+            "domain.lower=[-0.004, 0.0]",
+            "domain.upper=[0.004, 0.008]",
+            "physics.gravity=[0.0, 0.0]",
+            "fluid.0.center=[0.0, 0.004]",
+            "fluid.0.velocity=[2.0, 0.0]",
+            "solid.0.point=[0.0, 0.0]",
+            "solid.0.normal=[0.0, 1.0]",
+            retries=r,
+        )
+        for r in (2, 0)
+    )
+    for sim in (a, b):
+        while sim.remove_escaped() == 0:
+            sim.step()
+        sim.solver.pressure_solver.max_iterations = 1
+    info = a.step()
+    assert a.guard.counters.rejected["ppe_not_converged"] == 2
+    b.step(dt=info.dt)
+    assert np.array_equal(a.positions(), b.positions())
+
+
 def test_forced_dt_ten_times_the_cfl_limit_is_backed_off():
     """dt = 10x the CFL limit of the 1 m/s impact moves particles 2.5 dx per step: rejected as a velocity jump
     twice, accepted at a quarter (0.625 dx)."""

@@ -158,3 +158,26 @@ def test_resume_of_a_single_file_cache_is_refused(tmp_path, capsys):
     )
     err = capsys.readouterr().err
     assert status == 2 and err.count("\n") == 1 and 'output.layout = "clips"' in err
+
+
+def test_resume_on_cuda_matches_within_tolerance(cuda_device, tmp_path):
+    """On a GPU the resumed run follows the uninterrupted one to within 1e-3 dx after 3 more frames (float
+    reductions may be ordered differently there; on the CPU the match is exact, see above)."""
+    sims = [
+        dw.Simulation.from_scene(SCENES / "droplet_on_plate.toml", device=cuda_device, overrides=ESCAPE_2D)
+        for _ in range(2)
+    ]
+    ref, resumed = sims
+    for _ in range(2):
+        ref.advance_frame()
+    resumed.load_state_dict(load_checkpoint(save_checkpoint(ref, tmp_path / "c.checkpoint.npz"), resumed.spec))
+    for sim in sims:
+        for _ in range(3):
+            sim.advance_frame()
+    assert resumed.frame == ref.frame == 5
+    if resumed.fluid_count == ref.fluid_count and np.array_equal(resumed.ids(), ref.ids()):
+        err = np.abs(resumed.positions() - ref.positions()).max() / 5e-4
+        print(f"CUDA resume: max |x_resumed - x_ref| = {err:.3g} dx")
+        assert err < 1e-3
+    else:  # a particle at the domain boundary may leave in one run and not the other
+        assert abs(resumed.fluid_count - ref.fluid_count) <= 2

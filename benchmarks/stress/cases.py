@@ -8,12 +8,17 @@ case (see :func:`run_case`):
 - outcome: ``finished``, ``stopped`` (the simulation raised SimulationError; the reason is kept) or
   ``budget`` (the wall-time budget of the case ran out first);
 - ``nan``: non-finite values in every sampled accepted state (x, v, p, rho); must be 0;
-- ``volume_drift``: max |V(t)/V(0) - 1| with V the metrics module's droplet volumes (particle count x dx^d,
-  so it counts particles lost from the domain), and ``density_error``: max |mean non-surface rho/rho0 - 1|
-  (compression, which the count does not see);
-- ``energy_growth``: max (E(t) - E(0)) / E(0) with E = kinetic + gravitational potential (heights above the
-  plate) + sigma x liquid-gas area (metrics ``surface_energy_area``): nothing feeds energy in, so E must not
-  grow (viscosity and the projection only dissipate);
+- ``volume_drift``: max |V(t)/V(0) - 1| with V = particle count x dx^d (the metrics module's droplet volumes
+  summed) plus the particles removed at the domain boundary (``left_domain``, their share, is reported on its own):
+  liquid that vanished any other way; ``density_error``: max |mean rho/rho0 - 1| of the deep bulk (no
+  free-surface particle within h; None while there are fewer than MIN_BULK such particles): the compression
+  that a count cannot see;
+- ``energy_growth``: the largest rise of E above its running minimum, max_t (E(t) - min_{s<=t} E(s)) / E(0),
+  with E = kinetic + gravitational potential (heights above the plate, so the work of gravity is in it) +
+  sigma x liquid-gas area (metrics ``surface_area_estimate``, from the free-surface particles, as
+  ``surface_energy_area``):
+  nothing feeds energy in, so E must never rise (viscosity and the projection only dissipate; particles
+  removed at the domain boundary take their energy with them, which lowers E);
 - PPE: share of accepted steps whose PPE converged, mean and max iterations; the guard's retries per reason.
 """
 
@@ -30,6 +35,7 @@ HERE = Path(__file__).resolve().parent
 RHO, SIGMA_WATER, MU_WATER, D = 1000.0, 0.072, 1.0e-3, 0.002  # kg/m^3, N/m, Pa s, drop diameter [m]
 DX = 1.25e-4  # m, the base scenes' spacing
 CFL = 0.25
+MIN_BULK = 20  # particles of deep bulk needed to report its density
 
 
 @dataclass(frozen=True)
@@ -125,11 +131,18 @@ def grid(dim: int = 2, full: bool = False) -> list[Case]:
         ),
     ]
     if full:
-        cases += [
-            Case("long", "20k steps: impact 1 m/s", steps=20_000),
-            Case("long", "20k steps: resting drop", _rest(0.001, dim), speed=0.1, steps=20_000),
-        ]
+        # the Laplace-pressure model at water viscosity (mu / sqrt(rho sigma dx) = 0.01) over a long run
+        u10 = weber_speed(10)
+        cases.append(Case("long", "20k steps: We = 10 (water)", st + _impact(u10, dim), speed=u10, steps=20_000))
     return cases
+
+
+def warm_up(dim: int, device: str) -> None:
+    """Compile every kernel module the grid uses (surface tension, wetting, viscosity, guard) outside the timing."""
+    case = Case("warm-up", "warm-up", ("physics.surface_tension=0.072", 'physics.wetting="contact_force"'))
+    sim = build(case, dim, device)
+    for _ in range(2):
+        sim.step()
 
 
 @dataclass
@@ -145,7 +158,8 @@ class CaseResult:
     particles: int
     nan: int
     volume_drift: float
-    density_error: float
+    left_domain: float
+    density_error: float | None
     energy_growth: float
     ppe_converged: float
     ppe_iterations_mean: float
@@ -170,36 +184,42 @@ def build(case: Case, dim: int, device: str):
     return dw.Simulation(spec, device)
 
 
-def _sample(sim, e0_parts=None):
-    from dropsph_warp.metrics import frame_metrics
+def _sample(sim):
+    from dropsph_warp.metrics import kinetic_energy, surface_area_estimate
 
     spec = sim.spec
     x, v, fs = sim.positions(), sim.velocities(), sim.free_surface()
     rho, p = sim.density(), sim.pressure()
     nan = int(sum(np.count_nonzero(~np.isfinite(a)) for a in (x, v, rho, p)))
+    x, v = np.nan_to_num(x), np.nan_to_num(v)
     plane = spec.solids[0]
-    m = frame_metrics(
-        np.nan_to_num(x),
-        np.nan_to_num(v),
-        fs,
-        particle_mass=sim.model.params.mass,
-        dx=spec.numerics.particle_spacing,
-        dimension=spec.dimension,
-        support_radius=spec.support_radius,
-        sigma=spec.physics.surface_tension,
-        wall_point=plane.point,
-        wall_normal=plane.normal,
-    )
+    sigma = spec.physics.surface_tension
+    dx, dim = spec.numerics.particle_spacing, spec.dimension
+    surface = 0.0
+    if sigma > 0.0 and len(x):
+        surface = sigma * surface_area_estimate(x, fs, dx, dim, wall_point=plane.point, wall_normal=plane.normal)
     g = np.asarray(spec.physics.gravity)
-    pe = -sim.model.params.mass * float(np.sum((np.nan_to_num(x) - np.asarray(plane.point)) @ g))
-    energy = m["kinetic_energy"] + pe + m["surface_energy_area"]
-    bulk = ~fs
-    dens = float(rho[bulk].mean() / spec.physics.density - 1.0) if bulk.any() else 0.0
-    return {"nan": nan, "volume": m["total_volume"], "energy": energy, "density_error": dens}
+    mass = sim.model.params.mass
+    pe = -mass * float(np.sum((x - np.asarray(plane.point)) @ g))
+    energy = kinetic_energy(v, mass) + pe + surface
+    # compression: mean density of the deep bulk (no free-surface particle within h, whose truncated support
+    # would bias it), when there is one of at least MIN_BULK particles
+    dens = None
+    if fs.any() and (~fs).sum() >= MIN_BULK:
+        from scipy.spatial import cKDTree
+
+        far = cKDTree(x[fs]).query(x, distance_upper_bound=spec.support_radius)[0]
+        deep = ~fs & ~np.isfinite(far)
+        if deep.sum() >= MIN_BULK:
+            dens = float(rho[deep].mean() / spec.physics.density - 1.0)
+    # volume as particle count x dx^d (metrics), with the particles removed at the domain boundary added back:
+    # what it loses is liquid that vanished some other way
+    volume = (len(x) + sim.removed_count) * dx**dim
+    return {"nan": nan, "volume": volume, "energy": energy, "density_error": dens, "removed": sim.removed_count}
 
 
 def run_case(
-    case: Case, dim: int = 2, device: str = "cpu", steps: int = 400, samples: int = 20, budget: float = math.inf
+    case: Case, dim: int = 2, device: str = "cpu", steps: int = 400, samples: int = 50, budget: float = math.inf
 ):
     """Run one case and measure it (see the module docstring). ``budget``: wall seconds for the case."""
     from dropsph_warp.solver import SimulationError
@@ -208,7 +228,8 @@ def run_case(
     sim = build(case, dim, device)
     s0 = _sample(sim)
     series = {"step": [0], "energy": [s0["energy"]], "volume": [s0["volume"]]}
-    nan, dens_err = s0["nan"], abs(s0["density_error"])
+    nan = s0["nan"]
+    dens_err = abs(s0["density_error"]) if s0["density_error"] is not None else None
     forced = None
     if case.dt_factor is not None:
         forced = case.dt_factor * sim.spec.numerics.cfl * sim.spec.numerics.particle_spacing / case.speed
@@ -229,7 +250,8 @@ def run_case(
             sim.remove_escaped()
             s = _sample(sim)
             nan += s["nan"]
-            dens_err = max(dens_err, abs(s["density_error"]))
+            if s["density_error"] is not None:
+                dens_err = max(dens_err or 0.0, abs(s["density_error"]))
             series["step"].append(sim.steps)
             series["energy"].append(s["energy"])
             series["volume"].append(s["volume"])
@@ -252,8 +274,9 @@ def run_case(
         particles=sim.fluid_count,
         nan=nan,
         volume_drift=float(np.max(np.abs(vol / vol[0] - 1.0))),
+        left_domain=sim.removed_count / max(sim.removed_count + sim.fluid_count, 1),
         density_error=dens_err,
-        energy_growth=float((e.max() - e[0]) / e[0]) if e[0] > 0 else float("nan"),
+        energy_growth=float(np.max(e - np.minimum.accumulate(e)) / e[0]) if e[0] > 0 else float("nan"),
         ppe_converged=converged / taken,
         ppe_iterations_mean=iters / taken,
         ppe_iterations_max=iters_max,

@@ -5,8 +5,14 @@
 
 Writes benchmarks/results/stress_<tag>.json and stress_<tag>.png (energy E(t)/E(0) and volume per case).
 ``--full`` adds the 20 000-step runs (2D). The CPU subset of the README:
-``python -m benchmarks.stress.run_stress --device cpu --dims 2 --steps 400 --tag cpu``; the full grid on a GPU:
-``python -m benchmarks.stress.run_stress --device cuda --dims 2 3 --steps 400 --steps-3d 200 --full --tag h100``.
+``python -m benchmarks.stress.run_stress --device cpu --dims 2 --steps 400 --tag cpu``. The full grid on a GPU
+runs the 20k-step case in a second process beside the grid (the GPU is launch-bound at this size, so the two
+share it without slowing each other) and merges the two:
+
+    python -m benchmarks.stress.run_stress --device cuda --full --only-long --long-budget 150 --tag h100-long &
+    python -m benchmarks.stress.run_stress --device cuda --dims 2 3 --steps 400 --steps-3d 200 \
+        --time-budget 150 --tag h100-grid; wait
+    python -m benchmarks.stress.run_stress --merge h100-grid h100-long --tag h100
 """
 
 from __future__ import annotations
@@ -15,12 +21,12 @@ import argparse
 import io
 import math
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
 import warp as wp
 
 from benchmarks.common import RESULTS, device_name, markdown_table, write_json
-from benchmarks.stress.cases import grid, run_case
+from benchmarks.stress.cases import grid, run_case, warm_up
 
 COLUMNS = [
     "group",
@@ -32,6 +38,7 @@ COLUMNS = [
     "particles",
     "NaN",
     "volume drift",
+    "left domain",
     "bulk density error",
     "E growth",
     "PPE converged",
@@ -53,7 +60,8 @@ def row(r) -> dict:
         "particles": f"{r.particles}" + (f" (-{r.overlap_removed} overlap)" if r.overlap_removed else ""),
         "NaN": r.nan,
         "volume drift": f"{r.volume_drift:.2%}",
-        "bulk density error": f"{r.density_error:.3f}",
+        "left domain": f"{r.left_domain:.1%}",
+        "bulk density error": "n/a" if r.density_error is None else f"{r.density_error:.2%}",
         "E growth": "none" if r.energy_growth <= 0 else f"{r.energy_growth:+.2%}",
         "PPE converged": f"{r.ppe_converged:.0%}",
         "PPE it mean/max": f"{r.ppe_iterations_mean:.1f}/{r.ppe_iterations_max}",
@@ -106,6 +114,31 @@ def plot(results, path) -> None:
         fh.write(buf.getvalue())
 
 
+def merge(tags: list[str], tag: str) -> int:
+    """One table, JSON and plot from the results of several runs (e.g. the grid and the long runs run side by
+    side on one GPU)."""
+    import json
+
+    from benchmarks.stress.cases import CaseResult
+
+    parts = [json.loads((RESULTS / f"stress_{t}.json").read_text()) for t in tags]
+    results = [CaseResult(**c) for part in parts for c in part["cases"]]
+    data = {
+        "device": parts[0]["device"],
+        "card": parts[0]["card"],
+        "wall_time": max(p["wall_time"] for p in parts),
+        "merged": tags,
+        "cases": [asdict(r) for r in results],
+    }
+    json_path = write_json(RESULTS / f"stress_{tag}.json", data)
+    png_path = RESULTS / f"stress_{tag}.png"
+    plot(results, png_path)
+    print(f"stress grid on {data['card']} ({data['device']}), merged from {', '.join(tags)}\n")
+    print(markdown_table([row(r) for r in results], COLUMNS))
+    print(f"\nwrote {json_path} and {png_path}")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--device", default="cpu")
@@ -116,8 +149,13 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="only the quick CI subset")
     ap.add_argument("--time-budget", type=float, default=math.inf, help="wall seconds for all normal cases")
     ap.add_argument("--long-budget", type=float, default=math.inf, help="wall seconds per 20k-step case")
+    ap.add_argument("--long-steps", type=int, default=None, help="steps of the long runs (default 20 000)")
+    ap.add_argument("--only-long", action="store_true", help="only the 20k-step runs (with --full)")
+    ap.add_argument("--merge", nargs="+", metavar="TAG", help="combine earlier results (stress_<TAG>.json) into --tag")
     ap.add_argument("--tag", default=None)
     args = ap.parse_args(argv)
+    if args.merge:
+        return merge(args.merge, args.tag or "merged")
     wp.config.quiet = True
     wp.config.log_level = 30  # no per-module load lines
     wp.init()
@@ -128,6 +166,12 @@ def main(argv=None) -> int:
     for dim in args.dims:
         cases = [c for c in grid(dim, full=args.full and dim == 2) if c.quick or not args.quick]
         plan += [(c, dim) for c in cases]
+    for dim in args.dims:
+        warm_up(dim, device)
+    print(f"[{time.perf_counter() - t_start:6.1f} s] kernels compiled / loaded", flush=True)
+    t_start_cases = time.perf_counter()
+    if args.only_long:
+        plan = [p for p in plan if p[0].steps is not None]
     normal = [p for p in plan if p[0].steps is None]
     long_cases = [p for p in plan if p[0].steps is not None]
     results = []
@@ -141,6 +185,8 @@ def main(argv=None) -> int:
         r = results[-1]
         print(f"[{time.perf_counter() - t_start:6.1f} s] {dim}D {case.name}: {r.outcome} ({r.steps} steps)", flush=True)
     for case, dim in long_cases:
+        if args.long_steps is not None:
+            case = replace(case, steps=args.long_steps)
         results.append(run_case(case, dim, device, budget=args.long_budget))
         r = results[-1]
         print(f"[{time.perf_counter() - t_start:6.1f} s] {dim}D {case.name}: {r.outcome} ({r.steps} steps)", flush=True)
@@ -150,6 +196,7 @@ def main(argv=None) -> int:
         "device": device,
         "card": card,
         "wall_time": time.perf_counter() - t_start,
+        "wall_time_cases": time.perf_counter() - t_start_cases,
         "args": vars(args),
         "cases": [asdict(r) for r in results],
     }
