@@ -308,3 +308,27 @@ def test_box_fluid_inside_mesh_is_one_line_exit_2_or_removed(tmp_path):
     assert main(["run", str(scene), "--device", "cpu", "--quiet", "--out", str(tmp_path / "o.usda")]) == 2
     sim = Simulation.from_scene(scene, device="cpu", overrides=['numerics.initial_overlap="remove"'])
     assert sim.initial_overlap_removed >= 8 and sim.fluid_count == 6**3 - sim.initial_overlap_removed
+
+
+def test_curved_closed_mesh_follows_the_analytic_ball(tmp_path):
+    import trimesh
+
+    radius, centre = 0.0016, np.array([0.0, -0.0002, 0.0])
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=radius)  # 5120 faces, within 2 um of the sphere
+    ball.apply_translation(centre)
+    ball.export(tmp_path / "ball.obj")
+    b = _samples(_scene(tmp_path, 'shape = "mesh"\nfile = "ball.obj"\n'))
+    r = np.linalg.norm(b.positions - centre, axis=1)
+    # largest gap between a flat triangle and the sphere: at its circumcentre (circumradius ~ edge / sqrt 3)
+    sag = radius * (1.0 - math.cos(math.asin(np.max(ball.edges_unique_length) / (math.sqrt(3.0) * radius))))
+    assert np.all(r < radius + 1e-12) and np.all(r >= radius - 3 * DX - sag)
+    # depth = distance to the faceted surface: the analytic R - r within the chords' sagitta
+    assert np.abs(b.depths - (radius - r)).max() < sag + 1e-9
+    radial = (b.positions - centre) / r[:, None]
+    assert np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", b.normals, radial), -1, 1))).max() < 6.0
+    # the same lattice points as the analytic ball shell R - 3 dx <= r < R, but for those within the sagitta
+    lattice = np.stack(np.meshgrid(*[(np.arange(-8, 8) + 0.5) * DX] * 3, indexing="ij"), -1).reshape(-1, 3)
+    rr = np.linalg.norm(lattice - centre, axis=1)
+    sure = np.sum((rr < radius - sag) & (rr >= radius - 3 * DX + sag))
+    maybe = np.sum((rr < radius) & (rr >= radius - 3 * DX - sag))
+    assert sure <= len(b.positions) <= maybe
