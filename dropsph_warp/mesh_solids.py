@@ -406,3 +406,13 @@ def inside_mesh_solid(solid, points: np.ndarray, spacing: float, support: float)
     if not geo.closed:
         inside &= (sd >= -depth) & (lat <= 0.5 * spacing)
     return inside
+
+
+def estimate_mesh_wall_particles(solid, spacing: float, layers: int) -> float:
+    """About how many wall particles a mesh solid gets: its surface area / dx^2 per layer (an upper bound
+    when part of the mesh lies outside the domain; 10% added for curvature and edges)."""
+    geo = mesh_geometry(solid)
+    v, f = geo.vertices, geo.faces
+    area = 0.5 * float(np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1).sum())
+    depth = layers if geo.closed or solid.thickness <= 0 else min(layers, math.ceil(solid.thickness / spacing))
+    return 1.1 * area / (spacing * spacing) * depth

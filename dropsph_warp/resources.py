@@ -73,7 +73,7 @@ def _wall_device_bytes() -> float:
 
 def estimate_wall_particles(spec) -> float:
     """Wall particles the solids will get (an upper bound for planes: the clipping margin is included; mesh
-    solids are not counted, their particle count is known only once the mesh file is sampled)."""
+    solids: their surface area / dx^2 per layer)."""
     dx = spec.numerics.particle_spacing
     h = spec.support_radius
     d = spec.dimension
@@ -91,7 +91,9 @@ def estimate_wall_particles(spec) -> float:
                 per_layer *= sum(abs(t[a]) * (hi[a] - lo[a]) for a in range(d)) / dx + 2.0
             total += per_layer * layers
         elif s.shape == "mesh":
-            continue  # sampled from its file: unknown before it is read (not in the estimate)
+            from .mesh_solids import estimate_mesh_wall_particles
+
+            total += estimate_mesh_wall_particles(s, dx, layers)
         else:
             counts = [max(round((s.upper[a] - s.lower[a]) / dx), 1) for a in range(d)]
             inner = [max(c - 2 * layers, 0) for c in counts]

@@ -332,3 +332,12 @@ def test_curved_closed_mesh_follows_the_analytic_ball(tmp_path):
     sure = np.sum((rr < radius - sag) & (rr >= radius - 3 * DX + sag))
     maybe = np.sum((rr < radius) & (rr >= radius - 3 * DX - sag))
     assert sure <= len(b.positions) <= maybe
+
+
+def test_memory_estimate_counts_mesh_wall_particles(tmp_path):
+    from dropsph_warp.resources import estimate_wall_particles
+
+    _quad_obj(tmp_path / "small.obj", half=0.001)
+    spec = _scene(tmp_path, 'shape = "mesh"\nfile = "small.obj"\n')
+    actual = len(_samples(spec).positions)  # 3 layers of 8 x 8
+    assert actual <= estimate_wall_particles(spec) <= 1.2 * actual
