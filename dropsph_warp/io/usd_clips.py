@@ -53,7 +53,9 @@ def clip_paths(path) -> dict[str, pathlib.Path]:
 class UsdClipCacheWriter(UsdCacheWriter):
     """A :class:`~dropsph_warp.io.usd_cache.UsdCacheWriter` that writes one file per frame (value clips).
 
-    Same arguments and ``add_frame`` as the single-file writer, plus ``resume``. Frame files are always
+    Same arguments and ``add_frame`` as the single-file writer, plus ``resume`` and ``stitch`` (``"auto"``:
+    template clips whenever the frames are consecutive; ``"list"``: always ``UsdUtils.StitchClips`` over every
+    file, whose cost grows with the frame count, kept for comparison). Frame files are always
     binary crate files (``.usdc``, whatever the shot's extension); the shot, static, topology and manifest
     layers take the extension of ``path``. Unlike the single-file writer, frames are on disk as soon as
     :meth:`add_frame` returns: an exception inside ``with`` (or :meth:`discard`) keeps the completed frames
@@ -62,7 +64,10 @@ class UsdClipCacheWriter(UsdCacheWriter):
 
     layout = "clips"
 
-    def __init__(self, path, fps, particle_radius, *, resume: bool = False, **kwargs):
+    def __init__(self, path, fps, particle_radius, *, resume: bool = False, stitch: str = "auto", **kwargs):
+        if stitch not in ("auto", "list"):
+            raise ValueError(f"stitch must be 'auto' (template clips for consecutive frames) or 'list', got {stitch!r}")
+        self._stitch_mode = stitch
         self._resume = bool(resume)
         self._topology = None  # (topology, manifest) layers once stitched for consecutive frames
         super().__init__(path, fps, particle_radius, **kwargs)
@@ -145,7 +150,7 @@ class UsdClipCacheWriter(UsdCacheWriter):
             for f in tmp.values():
                 f.unlink(missing_ok=True)
             shot = Sdf.Layer.CreateNew(str(tmp["shot"]))
-            if frames == list(range(frames[0], frames[-1] + 1)):
+            if self._stitch_mode == "auto" and frames == list(range(frames[0], frames[-1] + 1)):
                 if self._topology is None:
                     topo = Sdf.Layer.CreateNew(str(tmp["topology"]))
                     manifest = Sdf.Layer.CreateNew(str(tmp["manifest"]))
