@@ -126,3 +126,33 @@ def test_frame_output_primvars_are_the_scenes_choice():
     labels, counts = connected_components(x, 1.5 * spec.numerics.particle_spacing)
     np.testing.assert_array_equal(pv["droplet_id"], labels)
     assert pv["droplet_id"].dtype == np.int32 and sorted(np.bincount(pv["droplet_id"]))[-2:] == [len(ball)] * 2
+
+
+@pytest.mark.parametrize("layout", ["single", "clips"])
+@pytest.mark.parametrize("geometry", ["instancer", "points"])
+def test_every_output_kind_validates(tmp_path, layout, geometry):
+    """UsdValidation + the structural checks on each layout x geometry, with every primvar, the wall's wetness
+    and the surface mesh, written by a real (tiny) run."""
+    from dropsph_warp.runner import run_scene
+
+    out = tmp_path / "drop.usdc"
+    spec = load_scene(
+        "droplet_on_plate.toml",
+        "numerics.particle_spacing=5e-4",
+        "output.frames=2",
+        f'output.layout="{layout}"',
+        f'output.geometry="{geometry}"',
+        'output.primvars=["density", "pressure", "speed", "free_surface", "droplet_id", "wetness"]',
+        "output.mesh=true",
+        f'output.path="{out}"',
+    )
+    result = run_scene(spec, device="cpu", progress=False)
+    assert validate_cache(result.usd_path, velocity_rtol=None) == []
+    stage = Usd.Stage.Open(str(result.usd_path))
+    droplets = stage.GetPrimAtPath("/Sim/Droplets")
+    assert droplets.GetTypeName() == {"instancer": "PointInstancer", "points": "Points"}[geometry]
+    names = {pv.GetPrimvarName() for pv in UsdGeom.PrimvarsAPI(droplets).GetPrimvarsWithValues()}
+    assert names == {"density", "pressure", "speed", "free_surface", "droplet_id"}
+    wet = UsdGeom.PrimvarsAPI(stage.GetPrimAtPath("/Sim/Solids")).GetPrimvar("wetness")
+    assert np.array(wet.Get(2)).max() > 0.05  # the drop touches the plate by frame 2
+    assert UsdGeom.Mesh(stage.GetPrimAtPath("/Sim/Surface")).GetPointsAttr().GetTimeSamples() == [0.0, 1.0, 2.0]

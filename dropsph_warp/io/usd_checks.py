@@ -203,6 +203,8 @@ def _check_instancer(inst: UsdGeom.PointInstancer, tcps: float, velocity_rtol, v
         "extent": inst.GetExtentAttr(),
     }
     times = _times([*attrs.values(), *(pv.GetAttr() for pv in primvars)])
+    # asked once: on a value-clip stage every time-sample query walks the clips
+    pos_times = [float(s) for s in attrs["positions"].GetTimeSamples()]
     motion = []  # (time value, ids, positions, velocities) per time sample, for the velocity check
     for t in times:
         where = f"{path} @ {_time_label(t)}"
@@ -288,12 +290,11 @@ def _check_instancer(inst: UsdGeom.PointInstancer, tcps: float, velocity_rtol, v
                     f"{where}: extent {_fmt_box(extent[0], extent[1])} does not contain every instance "
                     f"(needs {_fmt_box(lo_need, hi_need)}, short by {short:.3g})"
                 )
-        if not t.IsDefault() and attrs["positions"].GetNumTimeSamples():
+        if not t.IsDefault() and pos_times:
             motion.append((t.GetValue(), ids, pos, vel, n))
 
     if velocity_rtol is not None:
         problems += _check_velocities(path, motion, tcps, velocity_rtol, velocity_floor)
-    pos_times = [float(s) for s in attrs["positions"].GetTimeSamples()]
     return problems, pos_times
 
 
@@ -345,6 +346,7 @@ def _check_points(points: UsdGeom.Points, tcps: float, velocity_rtol, velocity_f
     primvars = [pv for pv in api.GetPrimvarsWithValues() if pv.GetInterpolation() in _PER_ELEMENT]
     per_point = {"ids": points.GetIdsAttr(), "velocities": points.GetVelocitiesAttr()}
     motion = []
+    pts_times = [float(s) for s in pts_attr.GetTimeSamples()]
     for t in _times([pts_attr, w_attr, points.GetExtentAttr(), *per_point.values(), *(p.GetAttr() for p in primvars)]):
         where = f"{path} @ {_time_label(t)}"
         pts = _array(pts_attr, t, np.float64)
@@ -395,11 +397,11 @@ def _check_points(points: UsdGeom.Points, tcps: float, velocity_rtol, velocity_f
                 problems.append(f"{where}: extent does not contain every point (short by {short:.3g})")
         elif n and extent is None:
             problems.append(f"{where}: extent not authored")
-        if not t.IsDefault() and pts_attr.GetNumTimeSamples():
+        if not t.IsDefault() and pts_times:
             motion.append((t.GetValue(), ids, pts, vel, n))
     if velocity_rtol is not None:
         problems += _check_velocities(path, motion, tcps, velocity_rtol, velocity_floor)
-    return problems, [float(s) for s in pts_attr.GetTimeSamples()]
+    return problems, pts_times
 
 
 def mesh_edge_problems(counts: np.ndarray, indices: np.ndarray) -> str | None:

@@ -207,10 +207,9 @@ class UsdClipCacheWriter(UsdCacheWriter):
         shot.framesPerSecond = self.fps
         shot.startTimeCode = frames[0]
         shot.endTimeCode = frames[-1]
-        stage = Usd.Stage.Open(shot)
-        UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y if self._up_axis == "Y" else UsdGeom.Tokens.z)
-        UsdGeom.SetStageMetersPerUnit(stage, UsdGeom.LinearUnits.meters)
-        del stage
+        # layer metadata set directly: opening the shot as a stage would resolve every clip (cost ~ frames)
+        shot.pseudoRoot.SetInfo(UsdGeom.Tokens.upAxis, UsdGeom.Tokens.y if self._up_axis == "Y" else UsdGeom.Tokens.z)
+        shot.pseudoRoot.SetInfo(UsdGeom.Tokens.metersPerUnit, UsdGeom.LinearUnits.meters)
         if self._custom is not None:
             shot.customLayerData = self._custom
         shot.documentation = "dropsph-warp ISPH particle cache: value-clip shot (one .usdc per frame)"
