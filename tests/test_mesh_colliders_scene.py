@@ -25,8 +25,9 @@ def test_leaf_asset_is_packaged_and_matches_its_generator():
     make_assets = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(make_assets)
     assert (REPO / "scenes" / "assets" / "leaf.obj").read_text() == make_assets.leaf_obj()
-    data = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
-    assert "assets/*.obj" in data["dropsph_warp.scenes"]
+    setup = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]
+    assert "dropsph_warp.scenes.assets" in setup["packages"]
+    assert "*.obj" in setup["package-data"]["dropsph_warp.scenes.assets"]
     assert (resources.files("dropsph_warp.scenes") / "assets" / "leaf.obj").is_file()
 
 
