@@ -134,6 +134,9 @@ def grid(dim: int = 2, full: bool = False) -> list[Case]:
         # the Laplace-pressure model at water viscosity (mu / sqrt(rho sigma dx) = 0.01) over a long run
         u10 = weber_speed(10)
         cases.append(Case("long", "20k steps: We = 10 (water)", st + _impact(u10, dim), speed=u10, steps=20_000))
+        # and on the stable side (mu / sqrt(rho sigma dx) = 0.21): a drop resting on the plate
+        rest = (*st, "physics.viscosity=0.02", *_rest(0.001, dim))
+        cases.append(Case("long", "20k steps: resting, mu = 20x water", rest, speed=0.1, steps=20_000))
     return cases
 
 
@@ -227,7 +230,7 @@ def run_case(
     n_steps = case.steps or steps
     sim = build(case, dim, device)
     s0 = _sample(sim)
-    series = {"step": [0], "energy": [s0["energy"]], "volume": [s0["volume"]]}
+    series = {"step": [0], "energy": [s0["energy"]], "volume": [s0["volume"]], "particles": [sim.fluid_count]}
     nan = s0["nan"]
     dens_err = abs(s0["density_error"]) if s0["density_error"] is not None else None
     forced = None
@@ -255,6 +258,7 @@ def run_case(
             series["step"].append(sim.steps)
             series["energy"].append(s["energy"])
             series["volume"].append(s["volume"])
+            series["particles"].append(sim.fluid_count)
             if time.perf_counter() - t0 > budget:
                 outcome, reason = "budget", f"wall-time budget {budget:.0f} s used up"
                 break

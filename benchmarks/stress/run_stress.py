@@ -3,16 +3,17 @@
     python -m benchmarks.stress.run_stress [--device cpu|cuda] [--dims 2 3] [--steps 400] [--full]
                                            [--time-budget S] [--long-budget S] [--tag NAME]
 
-Writes benchmarks/results/stress_<tag>.json and stress_<tag>.png (energy E(t)/E(0) and volume per case).
+Writes benchmarks/results/stress_<tag>.json and stress_<tag>.png (energy E(t)/E(0) per case and group).
 ``--full`` adds the 20 000-step runs (2D). The CPU subset of the README:
 ``python -m benchmarks.stress.run_stress --device cpu --dims 2 --steps 400 --tag cpu``. The full grid on a GPU
-runs the 20k-step case in a second process beside the grid (the GPU is launch-bound at this size, so the two
-share it without slowing each other) and merges the two:
+runs the two 20k-step cases in processes of their own beside the grid (the GPU is launch-bound at this size, so
+they share it) and merges the three:
 
-    python -m benchmarks.stress.run_stress --device cuda --full --only-long --long-budget 150 --tag h100-long &
-    python -m benchmarks.stress.run_stress --device cuda --dims 2 3 --steps 400 --steps-3d 200 \
-        --time-budget 150 --tag h100-grid; wait
-    python -m benchmarks.stress.run_stress --merge h100-grid h100-long --tag h100
+    S="python -m benchmarks.stress.run_stress --device cuda"
+    $S --full --only-long --select "We = 10" --long-budget 130 --tag h100-long1 &
+    $S --full --only-long --select resting --long-budget 130 --tag h100-long2 &
+    $S --dims 2 3 --steps 400 --steps-3d 200 --samples 25 --time-budget 130 --tag h100-grid; wait
+    $S --merge h100-grid h100-long1 h100-long2 --tag h100
 """
 
 from __future__ import annotations
@@ -147,10 +148,12 @@ def main(argv=None) -> int:
     ap.add_argument("--steps-3d", type=int, default=200, help="steps per 3D case")
     ap.add_argument("--full", action="store_true", help="add the 20k-step runs (2D)")
     ap.add_argument("--quick", action="store_true", help="only the quick CI subset")
+    ap.add_argument("--samples", type=int, default=50, help="state samples (energy, volume, NaN) per case")
     ap.add_argument("--time-budget", type=float, default=math.inf, help="wall seconds for all normal cases")
     ap.add_argument("--long-budget", type=float, default=math.inf, help="wall seconds per 20k-step case")
     ap.add_argument("--long-steps", type=int, default=None, help="steps of the long runs (default 20 000)")
     ap.add_argument("--only-long", action="store_true", help="only the 20k-step runs (with --full)")
+    ap.add_argument("--select", default=None, metavar="TEXT", help="only the cases whose name contains TEXT")
     ap.add_argument("--merge", nargs="+", metavar="TAG", help="combine earlier results (stress_<TAG>.json) into --tag")
     ap.add_argument("--tag", default=None)
     args = ap.parse_args(argv)
@@ -172,6 +175,8 @@ def main(argv=None) -> int:
     t_start_cases = time.perf_counter()
     if args.only_long:
         plan = [p for p in plan if p[0].steps is not None]
+    if args.select:
+        plan = [p for p in plan if args.select in p[0].name]
     normal = [p for p in plan if p[0].steps is None]
     long_cases = [p for p in plan if p[0].steps is not None]
     results = []
@@ -180,14 +185,14 @@ def main(argv=None) -> int:
         budget = left / (len(normal) - i)
         t0 = time.perf_counter()
         steps = args.steps if dim == 2 else args.steps_3d
-        results.append(run_case(case, dim, device, steps=steps, budget=budget))
+        results.append(run_case(case, dim, device, steps=steps, samples=args.samples, budget=budget))
         left -= time.perf_counter() - t0
         r = results[-1]
         print(f"[{time.perf_counter() - t_start:6.1f} s] {dim}D {case.name}: {r.outcome} ({r.steps} steps)", flush=True)
     for case, dim in long_cases:
         if args.long_steps is not None:
             case = replace(case, steps=args.long_steps)
-        results.append(run_case(case, dim, device, budget=args.long_budget))
+        results.append(run_case(case, dim, device, samples=args.samples, budget=args.long_budget))
         r = results[-1]
         print(f"[{time.perf_counter() - t_start:6.1f} s] {dim}D {case.name}: {r.outcome} ({r.steps} steps)", flush=True)
     card = device_name(device)
