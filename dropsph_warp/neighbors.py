@@ -24,8 +24,20 @@ class NeighborList:
         self.index = wp.zeros(0, dtype=wp.int32, device=device)
         self.total = 0
 
-    def build(self, particle_x: wp.array, fluid_count: int) -> None:
-        """Rebuild the grid over all particles and the lists of the first ``fluid_count`` of them."""
+    def reserve(self, point_count: int, capacity: int) -> None:
+        """Preallocate the grid for ``point_count`` points and the list for ``capacity`` entries (before a
+        CUDA graph capture: a captured build may not allocate)."""
+        self.grid.reserve(point_count)
+        if self.index.shape[0] < capacity:
+            self.index = wp.zeros(capacity, dtype=wp.int32, device=self.device)
+
+    def build(self, particle_x: wp.array, fluid_count: int, check=None) -> None:
+        """Rebuild the grid over all particles and the lists of the first ``fluid_count`` of them.
+
+        check: None for the host path (reads the total back and grows the list as needed), or
+        ``(needed, flags)`` device arrays for a host-sync-free build (graph capture): the list keeps its
+        capacity, ``needed[0]`` gets the total and ``flags`` the overflow error, for the caller to grow it.
+        """
         if self.count.shape[0] != fluid_count:
             self.count = wp.zeros(fluid_count, dtype=wp.int32, device=self.device)
             self.start = wp.zeros(fluid_count, dtype=wp.int32, device=self.device)
@@ -41,19 +53,31 @@ class NeighborList:
         if fluid_count == 0:
             self.total = 0
             return
-        last = wp.empty(2, dtype=wp.int32, device=self.device)
-        wp.copy(last, self.start, dest_offset=0, src_offset=fluid_count - 1, count=1)
-        wp.copy(last, self.count, dest_offset=1, src_offset=fluid_count - 1, count=1)
-        tail = last.numpy()
-        self.total = int(tail[0] + tail[1])
-        if self.index.shape[0] < self.total:
-            # 25% headroom so the list is not reallocated every step as a drop spreads.
-            self.index = wp.zeros(int(self.total * 1.25) + 16, dtype=wp.int32, device=self.device)
+        if check is None:
+            last = wp.empty(2, dtype=wp.int32, device=self.device)
+            wp.copy(last, self.start, dest_offset=0, src_offset=fluid_count - 1, count=1)
+            wp.copy(last, self.count, dest_offset=1, src_offset=fluid_count - 1, count=1)
+            tail = last.numpy()
+            self.total = int(tail[0] + tail[1])
+            if self.index.shape[0] < self.total:
+                # 25% headroom so the list is not reallocated every step as a drop spreads.
+                self.index = wp.zeros(int(self.total * 1.25) + 16, dtype=wp.int32, device=self.device)
+        else:
+            from .kernels import step as stk
+
+            needed, flags = check
+            wp.launch(
+                stk.check_neighbor_capacity,
+                dim=1,
+                inputs=[self.start, self.count, fluid_count - 1, self.index.shape[0]],
+                outputs=[needed, flags],
+                device=self.device,
+            )
         wp.launch(
             nk.fill_neighbors,
             dim=fluid_count,
-            inputs=[self.grid.id, particle_x, self.radius, self.start],
-            outputs=[self.index],
+            inputs=[self.grid.id, particle_x, self.radius, self.start, self.index.shape[0]],
+            outputs=[self.index, self.count],
             device=self.device,
         )
 

@@ -71,7 +71,9 @@ def step_plan(spec: SceneSpec) -> list[PlanStage]:
 
 def _isph_stages(spec: SceneSpec) -> list[PlanStage]:
     """The projection tail of a step (dropsph_warp/solver.py): dt, prediction, PPE, correction."""
-    stages = [PlanStage("time_step", ("compute_step_maxima",), "adaptive dt, NaN guard")]
+    stages = [
+        PlanStage("time_step", ("compute_step_maxima", "compute_time_step"), "adaptive dt on the device, NaN guard")
+    ]
     stages.append(PlanStage("predict", ("integrate_velocity",), "u* = u + dt a"))
     stages.append(PlanStage("ppe_system", ("compute_ppe_system",), "source, diagonal, wall ghosts"))
     solve = solver_kernels(spec.numerics.pressure_solver)
@@ -83,7 +85,10 @@ def _isph_stages(spec: SceneSpec) -> list[PlanStage]:
         )
     )
     stages.append(PlanStage("pressure_correction", ("apply_pressure_correction",), "u = u* - dt grad p / rho0"))
-    stages.append(PlanStage("integrate", ("integrate_positions",), "x = x + dt u, wall guard"))
+    if spec.solids:
+        stages.append(PlanStage("integrate", ("integrate_positions",), "x = x + dt u, wall guard"))
+    else:
+        stages.append(PlanStage("integrate", ("advect_positions",), "x = x + dt u (no solids: no wall guard)"))
     if spec.numerics.shifting > 0.0:
         stages.append(PlanStage("shifting", ("apply_shifting",), f"Lind 2012, A = {spec.numerics.shifting:g}"))
     return stages

@@ -31,13 +31,41 @@ class PressureOperator:
         self.device = device
         self.args = None
         self.n = 0
+        self.rows = False
+        self.cached = False
 
-    def bind(self, particle_x, free_surface, neighbors, params, n: int):
-        self.args = (particle_x, free_surface, neighbors.start, neighbors.count, neighbors.index, params)
+    def bind(self, particle_x, free_surface, neighbors, params, n: int, rows: bool = False, coefficients=None):
+        """coefficients: the a_ij stored by compute_ppe_system (one per list entry), or None to recompute."""
         self.n = n
+        self.rows = rows
+        self.cached = coefficients is not None
+        if self.cached:
+            self.args = (free_surface, neighbors.start, neighbors.count, neighbors.index, coefficients, params)
+        else:
+            self.args = (particle_x, free_surface, neighbors.start, neighbors.count, neighbors.index, params)
+
+    def launch(self, kernel, inputs, outputs) -> None:
+        """Launch the operator or sweep ``kernel`` (its cached form if coefficients are bound)."""
+        if self.cached:
+            cached = pk.apply_ppe_operator_cached if kernel is pk.apply_ppe_operator else pk.solve_jacobi_sweep_cached
+            wp.launch(cached, dim=self.n, inputs=inputs, outputs=outputs, device=self.device)
+        else:
+            launch_rows(kernel, self.n, inputs, outputs, self.device, self.rows)
 
     def apply(self, p: wp.array, out: wp.array) -> None:
-        wp.launch(pk.apply_ppe_operator, dim=self.n, inputs=[*self.args, p], outputs=[out], device=self.device)
+        self.launch(pk.apply_ppe_operator, [*self.args, p], [out])
+
+
+def launch_rows(kernel, n: int, inputs, outputs, device, rows: bool) -> None:
+    """Launch a particle kernel: a row kernel (kernels/params.py) with a block of threads per particle if
+    ``rows``, else its thread-per-particle twin."""
+    lanes = getattr(kernel, "dropsph_row_lanes", None)
+    if lanes is None:
+        wp.launch(kernel, dim=n, inputs=inputs, outputs=list(outputs), device=device)
+    elif rows:
+        wp.launch_tiled(kernel, dim=[n], inputs=inputs, outputs=list(outputs), block_dim=lanes, device=device)
+    else:
+        wp.launch(kernel.dropsph_plain, dim=n, inputs=inputs, outputs=list(outputs), device=device)
 
 
 class _Workspace:
@@ -64,15 +92,26 @@ class JacobiSolver:
 
     name = "jacobi"
 
-    def __init__(self, device: str, tolerance: float, max_iterations: int, relaxation: float, check_every: int = 10):
+    def __init__(
+        self,
+        device: str,
+        tolerance: float,
+        max_iterations: int,
+        relaxation: float,
+        check_every: int = 10,
+        fixed_iterations: int | None = None,
+    ):
         self.device = device
         self.tolerance = tolerance
         self.max_iterations = max_iterations
         self.relaxation = relaxation
         self.check_every = check_every
+        self.fixed_iterations = fixed_iterations
         self.ws = _Workspace(device)
 
     def solve(self, op: PressureOperator, rhs: wp.array, diag: wp.array, pressure: wp.array) -> SolveResult:
+        if self.fixed_iterations is not None:
+            return self.solve_fixed(op, rhs, diag, pressure)
         n = op.n
         self.ws.ensure(n, ("other", "ap", "res"))
         b_norm = _norm(rhs)
@@ -84,19 +123,25 @@ class JacobiSolver:
         rel = self._residual(op, rhs, cur) / b_norm
         while rel > self.tolerance and it < self.max_iterations:
             for _ in range(min(self.check_every, self.max_iterations - it)):
-                wp.launch(
-                    pk.solve_jacobi_sweep,
-                    dim=n,
-                    inputs=[*op.args, rhs, diag, self.relaxation, cur],
-                    outputs=[nxt],
-                    device=self.device,
-                )
+                op.launch(pk.solve_jacobi_sweep, [*op.args, rhs, diag, self.relaxation, cur], [nxt])
                 cur, nxt = nxt, cur
                 it += 1
             rel = self._residual(op, rhs, cur) / b_norm
         if cur is not pressure:
             wp.copy(pressure, cur)
         return SolveResult(it, rel, rel <= self.tolerance)
+
+    def solve_fixed(self, op: PressureOperator, rhs: wp.array, diag: wp.array, pressure: wp.array) -> SolveResult:
+        """Exactly ``fixed_iterations`` sweeps, no residual check and no host read (graph-capturable).
+        The residual is not computed (NaN in the result)."""
+        self.ws.ensure(op.n, ("other", "ap", "res"))
+        cur, nxt = pressure, self.ws.other
+        for _ in range(self.fixed_iterations):
+            op.launch(pk.solve_jacobi_sweep, [*op.args, rhs, diag, self.relaxation, cur], [nxt])
+            cur, nxt = nxt, cur
+        if cur is not pressure:
+            wp.copy(pressure, cur)
+        return SolveResult(self.fixed_iterations, math.nan, True)
 
     def _residual(self, op, rhs, p) -> float:
         op.apply(p, self.ws.ap)
@@ -153,12 +198,22 @@ class ConjugateGradientSolver:
         return SolveResult(it, rel, rel <= self.tolerance)
 
 
-def make_pressure_solver(numerics, device: str):
-    """The solver a scene names in ``numerics.pressure_solver``."""
+def make_pressure_solver(numerics, device: str, fixed_iterations: int | None = None):
+    """The solver a scene names in ``numerics.pressure_solver``; ``fixed_iterations`` (Jacobi only) runs that
+    many sweeps with no convergence check."""
+    if fixed_iterations is not None:
+        if numerics.pressure_solver != "jacobi":
+            raise ValueError("fixed PPE iterations need numerics.pressure_solver = 'jacobi'")
+        if fixed_iterations < 1:
+            raise ValueError(f"fixed PPE iterations must be >= 1, got {fixed_iterations}")
     if numerics.pressure_solver == "cg":
         return ConjugateGradientSolver(device, numerics.pressure_tolerance, numerics.pressure_max_iterations)
     if numerics.pressure_solver == "jacobi":
         return JacobiSolver(
-            device, numerics.pressure_tolerance, numerics.pressure_max_iterations, numerics.jacobi_relaxation
+            device,
+            numerics.pressure_tolerance,
+            numerics.pressure_max_iterations,
+            numerics.jacobi_relaxation,
+            fixed_iterations=fixed_iterations,
         )
     raise ValueError(f"unknown pressure solver {numerics.pressure_solver!r}; allowed: 'cg', 'jacobi'")

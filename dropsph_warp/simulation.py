@@ -20,13 +20,14 @@ from .solver import SimulationError, Solver, StepInfo
 from .spec import SceneSpec
 
 
-def make_solver(model: Model, record_launches: bool = False):
-    """The step of the scene's ``numerics.scheme``: :class:`Solver` (ISPH) or the WCSPH baseline."""
+def make_solver(model: Model, record_launches: bool = False, **options):
+    """The step of the scene's ``numerics.scheme``: :class:`Solver` (ISPH, with its speed ``options``) or the
+    WCSPH baseline."""
     if model.spec.numerics.scheme == "wcsph":
         from .wcsph_solver import WcsphSolver
 
         return WcsphSolver(model, record_launches=record_launches)
-    return Solver(model, record_launches=record_launches)
+    return Solver(model, record_launches=record_launches, **options)
 
 
 class Simulation:
@@ -40,7 +41,19 @@ class Simulation:
     ``numerics.step_retries = 0``).
     """
 
-    def __init__(self, spec: SceneSpec, device: str | None = None, record_launches: bool = False):
+    def __init__(
+        self,
+        spec: SceneSpec,
+        device: str | None = None,
+        record_launches: bool = False,
+        graph: bool = False,
+        fixed_ppe_iterations: int | None = None,
+        row_kernels: bool | None = None,
+    ):
+        """graph: on CUDA, advance frames as one CUDA graph each (needs the Jacobi PPE with
+        ``fixed_ppe_iterations``; see :meth:`Solver.run_frame`): ``advance``'s callback is then called once
+        per frame with the frame's StepInfo, and ``step()`` stays the host-driven step.
+        fixed_ppe_iterations, row_kernels: see :class:`~dropsph_warp.solver.Solver`."""
         wp.init()
         self.spec = spec
         check_memory(spec, wp.get_device(device))  # refuse before allocating what cannot fit
@@ -48,7 +61,19 @@ class Simulation:
         self.initial_overlap_removed = self._resolve_initial_overlaps()
         retries = spec.numerics.step_retries
         self.guard: StepGuard | None = StepGuard(self.model, retries) if retries > 0 else None
-        self.solver = make_solver(self.model, record_launches=record_launches)
+        self.solver = make_solver(
+            self.model,
+            record_launches=record_launches,
+            fixed_ppe_iterations=fixed_ppe_iterations,
+            row_kernels=row_kernels,
+        )
+        if graph:
+            why = getattr(self.solver, "graph_supported", lambda: "the WCSPH scheme has no graph path")()
+            if why is None and self.guard is not None:
+                why = "a frame graph cannot retry a step: set numerics.step_retries = 0"
+            if why is not None:
+                raise ValueError(f"graph=True: {why}")
+        self.graph = graph
         self._state = self.model.state()
         self._next = self.model.state()
         initialize = getattr(self.solver, "initialize_state", None)  # the WCSPH scheme's hydrostatic start
@@ -127,6 +152,14 @@ class Simulation:
         """Advance by ``duration`` [s]; the last step is shortened to land on the target time. Returns steps."""
         target = self.time + duration
         taken = 0
+        if self.graph and target - self.time > 1e-9 * self.frame_duration:
+            if self.steps == 0:  # the first step runs eagerly: it compiles and allocates what the graph replays
+                info = self.step(dt_cap=target - self.time)
+                taken += 1
+                if callback is not None:
+                    callback(self, info)
+            if target - self.time > 1e-9 * self.frame_duration:
+                taken += self._advance_graph(target, callback)
         while target - self.time > 1e-9 * self.frame_duration:
             info = self.step(dt_cap=target - self.time)
             taken += 1
@@ -134,6 +167,20 @@ class Simulation:
                 callback(self, info)
         self.time = target  # dt was capped at the remaining time: only round-off is left
         self.remove_escaped()
+        return taken
+
+    def _advance_graph(self, target: float, callback) -> int:
+        """The whole way to ``target`` on the device (state stays in ``self._state``)."""
+        try:
+            info, taken = self.solver.run_frame(self._state, self._next, self.time, target)
+        except SimulationError as exc:
+            raise SimulationError(f"after step {self.steps} at t = {self.time:.6g} s: {exc}") from None
+        self.time = target
+        self.steps += taken
+        self.last_step = info
+        self.ppe_iterations_total += info.ppe_iterations
+        if callback is not None:
+            callback(self, info)
         return taken
 
     def advance_frame(self, callback=None) -> int:

@@ -5,11 +5,18 @@ Per step, on the device:
  2. geometry: density, position divergence, colour gradient, gradient renormalisation;
  3. free-surface flags (position divergence < threshold x dimension);
  4. non-pressure accelerations: gravity, then each active term (viscosity, surface tension, wetting);
- 5. adaptive dt (CFL, viscous, force and term limits; one host read of max |u|, |a|);
+ 5. adaptive dt (CFL, viscous, force and term limits), computed on the device (kernels/step.py);
  6. predict u* = u + dt a;
  7. PPE (Dirichlet p = 0 on the free surface, Neumann walls by mirrored ghosts), Jacobi or CG;
  8. correct u = u* - dt grad p / rho0, move x = x + dt u (with a wall guard);
  9. particle shifting (Lind et al. 2012), if on.
+
+Two ways to run it.  :meth:`Solver.step` launches the passes one by one and reads dt, the NaN guard
+and the PPE residual back on the host (CPU, and CUDA by default).  On CUDA, :meth:`Solver.run_frame`
+replays the same passes as one CUDA graph per frame (the step loop in ``wp.capture_while``): dt, the
+clock and the error checks stay on the device and the host synchronises once per frame.  The graph path
+needs a fixed number of PPE iterations (Jacobi, ``fixed_ppe_iterations``) and reproduces the host path
+bit for bit (tests/test_speed_parity.py, benchmarks/bench_gpu_speed.py).
 """
 
 from __future__ import annotations
@@ -24,11 +31,11 @@ from .kernels import density as dk
 from .kernels import free_surface as fk
 from .kernels import integrate as ik
 from .kernels import pressure as pk
-from .kernels import reductions as rk
 from .kernels import shifting as sk
+from .kernels import step as stk
 from .model import Model, State
 from .neighbors import NeighborList
-from .pressure_solvers import PressureOperator, SolveResult, make_pressure_solver
+from .pressure_solvers import PressureOperator, SolveResult, launch_rows, make_pressure_solver
 from .terms import StepContext, active_terms
 
 
@@ -49,20 +56,51 @@ class StepInfo:
 
 
 class Solver:
-    """Advances a :class:`State` of a :class:`Model` by one ISPH step. Owns all scratch buffers."""
+    """Advances a :class:`State` of a :class:`Model` by one ISPH step. Owns all scratch buffers.
 
-    def __init__(self, model: Model, record_launches: bool = False):
+    fixed_ppe_iterations: if set, the Jacobi PPE solve runs exactly this many sweeps with no residual
+    check (comparable timings; required by the graph path).
+    row_kernels: run the neighbour passes as row kernels (a block of threads per particle,
+    kernels/params.py) or thread-per-particle; None picks rows on a GPU below ``ROW_KERNEL_MAX_PARTICLES``
+    fluid particles (measured crossover, benchmarks/bench_gpu_speed.py) and threads on the CPU.
+    cache_ppe_coefficients: store a_ij per neighbour once per step for the PPE operator and sweeps (4 bytes
+    per list entry); None: on the CPU (arithmetic-bound passes) only.
+    """
+
+    ROW_KERNEL_MAX_PARTICLES = 200_000
+
+    def __init__(
+        self,
+        model: Model,
+        record_launches: bool = False,
+        fixed_ppe_iterations: int | None = None,
+        row_kernels: bool | None = None,
+        cache_ppe_coefficients: bool | None = None,
+    ):
         self.model = model
         self.spec = model.spec
         self.device = model.device
         num = self.spec.numerics
         self.neighbors = NeighborList(self.spec.support_radius, self.spec.dimension, self.device)
         self.terms = [t(model) for t in active_terms(self.spec)]
-        self.pressure_solver = make_pressure_solver(num, self.device)
+        self.fixed_ppe_iterations = fixed_ppe_iterations
+        self.pressure_solver = make_pressure_solver(num, self.device, fixed_iterations=fixed_ppe_iterations)
         self.operator = PressureOperator(self.device)
         self.has_gravity = any(g != 0.0 for g in self.spec.physics.gravity)
+        self.has_solids = bool(self.spec.solids)
         self.shifting = num.shifting > 0.0
         self.launched: list[str] = [] if record_launches else None
+        self.row_kernels = row_kernels
+        if cache_ppe_coefficients is None:
+            cache_ppe_coefficients = not wp.get_device(self.device).is_cuda
+        self.cache_ppe_coefficients = cache_ppe_coefficients
+        self.ppe_coefficients = None
+        d = self.device
+        self.scalars = wp.zeros(stk.SCALAR_COUNT, dtype=wp.float64, device=d)
+        self.flags = wp.zeros(stk.FLAG_COUNT, dtype=wp.int32, device=d)
+        self.neighbors_needed = wp.zeros(1, dtype=wp.int32, device=d)
+        self._host_scalars = np.zeros(stk.SCALAR_COUNT, dtype=np.float64)
+        self._graphs: dict = {}
         self._allocate(model.fluid_count)
 
     def _allocate(self, n: int) -> None:
@@ -75,18 +113,37 @@ class Solver:
         self.rhs = wp.zeros(n, dtype=float, device=d)
         self.diag = wp.zeros(n, dtype=float, device=d)
         self.grad_p = wp.zeros(n, dtype=wp.vec3, device=d)
+        self.grad_p_saved = None  # graph path only: grad p before the step, restored if the step fails
         self.maxima = wp.zeros(2, dtype=float, device=d)
-        self.counters = wp.zeros(2, dtype=wp.int32, device=d)  # [non-finite, guard hits]
         self.allocated_for = n
+        self._graphs.clear()
+        if self.row_kernels is None:
+            self.rows = wp.get_device(d).is_cuda and n < self.ROW_KERNEL_MAX_PARTICLES
+        else:
+            self.rows = self.row_kernels
+
+    def set_row_kernels(self, rows: bool) -> None:
+        """Switch between row and thread-per-particle kernels (drops captured graphs)."""
+        self.row_kernels = self.rows = rows
+        self._graphs.clear()
+
+    def set_coefficient_cache(self, on: bool) -> None:
+        """Switch the a_ij cache of the PPE on or off (drops captured graphs)."""
+        self.cache_ppe_coefficients = on
+        if not on:
+            self.ppe_coefficients = None
+        self._graphs.clear()
 
     def _launch(self, kernel, dim, inputs, outputs=()):
         if self.launched is not None:
             self.launched.append(kernel.key)
-        wp.launch(kernel, dim=dim, inputs=inputs, outputs=list(outputs), device=self.device)
+        launch_rows(kernel, dim, inputs, list(outputs), self.device, self.rows)
 
     # -- time step ------------------------------------------------------------------------------
     def time_step_limit(self, max_speed: float, max_acc: float) -> float:
-        """dt [s] = min(cfl dx/|u|, C_a sqrt(dx/|a|), C_nu dx^2/nu, term limits, dt_max), length scale dx."""
+        """dt [s] = min(cfl dx/|u|, C_a sqrt(dx/|a|), C_nu dx^2/nu, term limits, dt_max), length scale dx.
+
+        Host twin of kernels/step.py ``compute_time_step`` (which the step uses)."""
         num = self.spec.numerics
         dx = num.particle_spacing
         limits = [num.dt_max]
@@ -94,11 +151,31 @@ class Solver:
             limits.append(num.cfl * dx / max_speed)
         if max_acc > 0.0:
             limits.append(num.force_number * math.sqrt(dx / max_acc))
+        limits.append(self._fixed_limit())
+        return min(limits)
+
+    def _fixed_limit(self) -> float:
+        """The state-independent limits: viscous C_nu dx^2 / nu and the terms' own [s]."""
+        num = self.spec.numerics
+        dx = num.particle_spacing
+        limits = [math.inf]
         nu = self.spec.physics.viscosity / self.spec.physics.density
         if nu > 0.0:
             limits.append(num.viscous_number * dx * dx / nu)
         limits.extend(t.dt_limit() for t in self.terms)
         return min(limits)
+
+    def _limits(self) -> stk.StepLimits:
+        num = self.spec.numerics
+        lim = stk.StepLimits()
+        lim.dt_max = num.dt_max
+        lim.cfl_dx = num.cfl * num.particle_spacing
+        lim.force_number = num.force_number
+        lim.dx = num.particle_spacing
+        lim.fixed_limit = self._fixed_limit()
+        lim.dt_min = num.dt_min
+        lim.eps = 1e-9 / self.spec.output.fps
+        return lim
 
     # -- the step -------------------------------------------------------------------------------
     def step(
@@ -114,15 +191,46 @@ class Solver:
         dt: step [s], or None for the adaptive one times ``dt_scale`` (a retry's back-off, in (0, 1]), never
         above ``dt_cap`` [s] (used to land on frames).
         """
-        model = self.model
-        n = model.fluid_count
+        n = self.model.fluid_count
         if n != self.allocated_for:
             self._allocate(n)
+        hs = self._host_scalars
+        hs[:] = 0.0
+        hs[stk.DT_REQUEST] = 0.0 if dt is None else dt
+        hs[stk.DT_CAP] = dt_cap
+        hs[stk.DT_SCALE] = dt_scale
+        self.scalars.assign(hs)
+        self.flags.zero_()
+        ctx = self._forces(state_in, state_out, self._limits(), check=None)
+        scalars = self.scalars.numpy()
+        flags = self.flags.numpy()
+        if flags[stk.NONFINITE] > 0:
+            raise SimulationError(self._nonfinite_message(state_in))
+        if flags[stk.ERROR] == stk.ERROR_DT_MIN:
+            raise SimulationError(self._dt_min_message(scalars))
+        self._ensure_coefficients()
+        result = self._projection(state_in, state_out, ctx, captured=False)
+        guard_hits = int(self.flags.numpy()[stk.GUARD_HITS])
+        return StepInfo(
+            float(scalars[stk.DT]),
+            result.iterations,
+            result.residual,
+            result.converged,
+            float(scalars[stk.MAX_SPEED]),
+            guard_hits,
+        )
+
+    def _forces(self, state_in: State, state_out: State, limits, check) -> StepContext:
+        """Neighbours, geometry, free surface, non-pressure accelerations, dt (all on the device)."""
+        model = self.model
+        n = model.fluid_count
         p = model.params
         nb = self.neighbors
-        nb.build(state_in.particle_x, n)
+        nb.build(state_in.particle_x, n, check)
         if self.launched is not None:
             self.launched += ["count_neighbors", "array_scan", "fill_neighbors"]
+            if check is not None:
+                self.launched.append("check_neighbor_capacity")
         lists = [nb.start, nb.count, nb.index]
         self._launch(
             dk.compute_geometry,
@@ -160,26 +268,23 @@ class Solver:
             term.apply(ctx)
 
         self.maxima.zero_()
-        self.counters.zero_()
-        self._launch(rk.compute_step_maxima, n, [state_in.particle_v, self.acc], [self.maxima, self.counters])
-        max_speed, max_acc = (float(v) for v in self.maxima.numpy())
-        if self.counters.numpy()[0] > 0:
-            raise SimulationError(self._nonfinite_message(state_in))
-        dt_adaptive = self.time_step_limit(max_speed, max_acc)
-        if dt is None:
-            dt = dt_scale * dt_adaptive
-            if dt < self.spec.numerics.dt_min:
-                raise SimulationError(
-                    f"time step {dt:.3e} s fell below numerics.dt_min = {self.spec.numerics.dt_min:.3e} s "
-                    f"(max speed {max_speed:.3e} m/s, max acceleration {max_acc:.3e} m/s^2)"
-                )
-            if dt_cap < dt:
-                dt = dt_cap
-            elif dt_cap < 2.0 * dt:
-                dt = 0.5 * dt_cap  # two even steps to the frame instead of a full one and a sliver
-        density_dt = max(dt, dt_adaptive)
+        self._launch(
+            stk.compute_step_maxima,
+            min(max(n, 1), stk.REDUCE_THREADS),
+            [state_in.particle_v, self.acc, n],
+            [self.maxima, self.flags],
+        )
+        self._launch(stk.compute_time_step, 1, [self.maxima, limits], [self.scalars, self.flags])
+        return ctx
 
-        self._launch(ik.integrate_velocity, n, [state_in.particle_v, self.acc, dt], [self.v_star])
+    def _projection(self, state_in: State, state_out: State, ctx: StepContext, captured: bool) -> SolveResult:
+        """Predict, PPE, pressure correction, move, shift (dt read from ``self.scalars``)."""
+        model = self.model
+        n = model.fluid_count
+        p = model.params
+        nb = self.neighbors
+        lists = [nb.start, nb.count, nb.index]
+        self._launch(ik.integrate_velocity, n, [state_in.particle_v, self.acc, self.scalars], [self.v_star])
         self._launch(
             pk.compute_ppe_system,
             n,
@@ -193,18 +298,20 @@ class Solver:
                 model.wall_normal,
                 *lists,
                 p,
-                dt,
+                self.scalars,
                 self.spec.numerics.density_relaxation,
-                density_dt,
+                int(self.ppe_coefficients is not None),
             ],
-            [self.rhs, self.diag],
+            [self.rhs, self.diag, self._coefficient_buffer()],
         )
-        self.operator.bind(state_in.particle_x, state_out.particle_free_surface, nb, p, n)
+        fs = state_out.particle_free_surface
+        self.operator.bind(state_in.particle_x, fs, nb, p, n, self.rows, self.ppe_coefficients)
         if state_out.particle_pressure is not state_in.particle_pressure:
             wp.copy(state_out.particle_pressure, state_in.particle_pressure)
-        result: SolveResult = self.pressure_solver.solve(
-            self.operator, self.rhs, self.diag, state_out.particle_pressure
-        )
+        if captured:
+            result = self.pressure_solver.solve_fixed(self.operator, self.rhs, self.diag, state_out.particle_pressure)
+        else:
+            result = self.pressure_solver.solve(self.operator, self.rhs, self.diag, state_out.particle_pressure)
         if self.launched is not None:
             self.launched += self._solver_kernel_names()
         self._launch(
@@ -219,16 +326,25 @@ class Solver:
                 *lists,
                 p,
                 state_out.particle_pressure,
-                dt,
+                self.scalars,
             ],
             [state_out.particle_v, self.grad_p],
         )
-        self._launch(
-            ik.integrate_positions,
-            n,
-            [state_in.particle_x, state_out.particle_v, model.wall_normal, model.wall_depth, *lists, p, dt],
-            [state_out.particle_x, state_out.particle_v, self.counters],
-        )
+        if self.has_solids:
+            self._launch(
+                ik.integrate_positions,
+                n,
+                [state_in.particle_x, state_out.particle_v, model.wall_normal, model.wall_depth, *lists, p]
+                + [self.scalars],
+                [state_out.particle_x, state_out.particle_v, self.flags[stk.GUARD_HITS :]],
+            )
+        else:
+            self._launch(
+                ik.advect_positions,
+                n,
+                [state_in.particle_x, state_out.particle_v, self.scalars],
+                [state_out.particle_x, state_out.particle_v],
+            )
         if self.shifting:
             self._launch(
                 sk.apply_shifting,
@@ -240,13 +356,134 @@ class Solver:
                     *lists,
                     p,
                     self.spec.numerics.shifting,
-                    max_speed,
-                    dt,
+                    self.scalars,
                 ],
                 [state_out.particle_x],
             )
-        guard_hits = int(self.counters.numpy()[1])
-        return StepInfo(dt, result.iterations, result.residual, result.converged, max_speed, guard_hits)
+        return result
+
+    def _ensure_coefficients(self) -> None:
+        """Size the a_ij cache to the neighbour list (outside any capture)."""
+        if self.cache_ppe_coefficients:
+            cap = self.neighbors.index.shape[0]
+            if self.ppe_coefficients is None or self.ppe_coefficients.shape[0] != cap:
+                self.ppe_coefficients = wp.zeros(max(cap, 1), dtype=float, device=self.device)
+
+    def _coefficient_buffer(self) -> wp.array:
+        # any float array when the cache is off (not written then)
+        return self.ppe_coefficients if self.ppe_coefficients is not None else self.rhs
+
+    # -- the graph path (CUDA) ------------------------------------------------------------------
+    def graph_supported(self) -> str | None:
+        """None if :meth:`run_frame` can run this scene, else why not (CUDA graphs on the GPU; Warp's API
+        capture replays the same launches on the CPU device)."""
+        if self.fixed_ppe_iterations is None or self.pressure_solver.name != "jacobi":
+            return "the graph path needs the Jacobi PPE with fixed_ppe_iterations"
+        return None
+
+    def _step_body(self, a: State, b: State, limits) -> None:
+        """One step a -> b and its commit back into a, with no host synchronisation (captured)."""
+        n = self.model.fluid_count
+        wp.copy(self.grad_p_saved, self.grad_p)
+        self._launch(stk.set_frame_cap, 1, [], [self.scalars])
+        ctx = self._forces(a, b, limits, check=(self.neighbors_needed, self.flags))
+        result = self._projection(a, b, ctx, captured=True)
+        # x holds the boundary particles too, but only the fluid part moves
+        self._launch(stk.commit_vec3, n, [b.particle_x, self.flags], [a.particle_x])
+        self._launch(stk.commit_vec3, n, [b.particle_v, self.flags], [a.particle_v])
+        self._launch(stk.commit_float, n, [b.particle_density, self.flags], [a.particle_density])
+        self._launch(stk.commit_float, n, [b.particle_pressure, self.flags], [a.particle_pressure])
+        self._launch(stk.commit_int, n, [b.particle_free_surface, self.flags], [a.particle_free_surface])
+        self._launch(stk.restore_vec3, n, [self.grad_p_saved, self.flags], [self.grad_p])
+        self._launch(stk.finish_step, 1, [limits, result.iterations], [self.scalars, self.flags])
+
+    def _graph(self, a: State, b: State, loop: bool):
+        key = (id(a), id(b), self.model.fluid_count, self.neighbors.index.shape[0], loop)
+        graph = self._graphs.get(key)
+        if graph is None:
+            n = self.model.fluid_count
+            if self.grad_p_saved is None:
+                self.grad_p_saved = wp.zeros(n, dtype=wp.vec3, device=self.device)
+            nb = self.neighbors
+            nb.reserve(self.model.particle_count, max(nb.index.shape[0], int(nb.total * 1.15) + 1024))
+            self._ensure_coefficients()
+            key = (id(a), id(b), n, nb.index.shape[0], loop)
+            limits = self._limits()
+            running = self.flags[stk.RUNNING : stk.RUNNING + 1]
+            with wp.ScopedCapture(device=self.device, force_module_load=False) as capture:
+                if loop:
+                    wp.capture_while(running, lambda: self._step_body(a, b, limits))
+                else:
+                    self._step_body(a, b, limits)
+            graph = capture.graph
+            self._graphs[key] = graph
+        return graph
+
+    def _set_clock(self, time: float, target: float) -> None:
+        hs = self._host_scalars
+        hs[:] = 0.0
+        hs[stk.TIME] = time
+        hs[stk.TARGET] = target
+        hs[stk.DT_CAP] = math.inf
+        hs[stk.DT_SCALE] = 1.0
+        self.scalars.assign(hs)
+        self.flags.assign(np.array([0, 0, 0, 1, 0, 0], dtype=np.int32))
+
+    def run_frame(self, a: State, b: State, time: float, target: float) -> tuple[StepInfo, int]:
+        """Steps from ``time`` to ``target`` [s] on the device, state in ``a`` (``b`` is scratch).
+
+        Needs a prior :meth:`step` (it allocates the terms' buffers and compiles the kernels).
+        Returns (the frame's StepInfo: last dt, summed PPE iterations and guard hits, max speed; steps).
+        One CUDA graph launch and one host synchronisation per frame (one per step where the driver
+        has no conditional graph nodes).
+        """
+        why = self.graph_supported()
+        if why is not None:
+            raise RuntimeError(why)
+        loop = wp.is_conditional_graph_supported()
+        self._set_clock(time, target)
+        steps = iterations = guard = 0
+        max_speed = 0.0
+        while True:
+            wp.capture_launch(self._graph(a, b, loop))
+            scalars = self.scalars.numpy()
+            flags = self.flags.numpy()
+            steps += int(flags[stk.STEPS])
+            iterations += int(flags[stk.PPE_ITERATIONS])
+            guard += int(flags[stk.GUARD_HITS])
+            max_speed = max(max_speed, float(scalars[stk.MAX_SPEED_SEEN]))
+            error = int(flags[stk.ERROR])
+            if error == stk.ERROR_NEIGHBORS:
+                # grow the list (a step that did not fit left the state untouched) and carry on
+                needed = int(self.neighbors_needed.numpy()[0])
+                self.neighbors.reserve(self.model.particle_count, int(needed * 1.25) + 16)
+                self._set_clock(float(scalars[stk.TIME]), target)
+                continue
+            if error == stk.ERROR_NONFINITE:
+                raise SimulationError(self._nonfinite_message(a))
+            if error == stk.ERROR_DT_MIN:
+                raise SimulationError(self._dt_min_message(scalars))
+            if loop or flags[stk.RUNNING] == 0:
+                break
+            self._set_clock(float(scalars[stk.TIME]), target)
+        info = StepInfo(float(scalars[stk.DT]), iterations, math.nan, True, max_speed, guard)
+        return info, steps
+
+    def launch_steps(self, a: State, b: State, count: int) -> None:
+        """Replay ``count`` single-step graphs (adaptive dt, no frame landing) without synchronising:
+        the benchmark's timed loop."""
+        graph = self._graph(a, b, loop=False)
+        self._set_clock(0.0, math.inf)
+        for _ in range(count):
+            wp.capture_launch(graph)
+
+    def _dt_min_message(self, scalars) -> str:
+        dt = float(scalars[stk.DT])
+        return (
+            f"time step {dt:.3e} s fell below numerics.dt_min = {self.spec.numerics.dt_min:.3e} s "
+            f"(max speed {float(scalars[stk.MAX_SPEED]):.3e} m/s, "
+            f"max acceleration {float(scalars[stk.MAX_ACC]):.3e} m/s^2)"
+        )
 
     def persistent_arrays(self) -> dict[str, wp.array]:
         """Scratch arrays a step reads from the previous one (lagged fields) and overwrites: what a retried

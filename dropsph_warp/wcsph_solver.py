@@ -29,10 +29,11 @@ from .kernels import density as dk
 from .kernels import eos as ek
 from .kernels import free_surface as fk
 from .kernels import integrate as ik
-from .kernels import reductions as rk
 from .kernels import shifting as sk
+from .kernels import step as stk
 from .model import Model, State
 from .neighbors import NeighborList
+from .pressure_solvers import launch_rows
 from .sampling import sample_fluid_body
 from .solver import SimulationError, StepInfo
 from .spec import SceneSpec
@@ -181,12 +182,13 @@ class WcsphSolver:
         self.density_rate = wp.zeros(n, dtype=float, device=d)
         self.maxima = wp.zeros(2, dtype=float, device=d)
         self.counters = wp.zeros(2, dtype=wp.int32, device=d)  # [non-finite, guard hits]
+        self.scalars = wp.zeros(stk.SCALAR_COUNT, dtype=wp.float64, device=d)  # dt, max |u| for the shared kernels
         self.allocated_for = n
 
     def _launch(self, kernel, dim, inputs, outputs=()):
         if self.launched is not None:
             self.launched.append(kernel.key)
-        wp.launch(kernel, dim=dim, inputs=inputs, outputs=list(outputs), device=self.device)
+        launch_rows(kernel, dim, inputs, outputs, self.device, rows=False)
 
     def time_step_limit(self, max_speed: float, max_acc: float) -> float:
         """dt [s] = min(cfl dx / (c0 + |u|), C_a sqrt(dx/|a|), C_nu dx^2/nu, term limits, dt_max).
@@ -274,7 +276,12 @@ class WcsphSolver:
 
         self.maxima.zero_()
         self.counters.zero_()
-        self._launch(rk.compute_step_maxima, n, [state_in.particle_v, self.acc], [self.maxima, self.counters])
+        self._launch(
+            stk.compute_step_maxima,
+            min(max(n, 1), stk.REDUCE_THREADS),
+            [state_in.particle_v, self.acc, n],
+            [self.maxima, self.counters],
+        )
         max_speed, max_acc = (float(v) for v in self.maxima.numpy())
         if self.counters.numpy()[0] > 0:
             raise SimulationError(self._nonfinite_message(state_in))
@@ -290,6 +297,10 @@ class WcsphSolver:
             elif dt_cap < 2.0 * dt:
                 dt = 0.5 * dt_cap  # two even steps to the frame instead of a full one and a sliver
 
+        scalars = np.zeros(stk.SCALAR_COUNT)
+        scalars[stk.DT] = dt
+        scalars[stk.MAX_SPEED] = max_speed
+        self.scalars.assign(scalars)
         surface = ctx.buffers.get("surface_pressure")
         self.wc.has_surface_pressure = 0 if surface is None else 1
         self._launch(
@@ -317,8 +328,8 @@ class WcsphSolver:
         self._launch(
             ik.integrate_positions,
             n,
-            [state_in.particle_x, state_out.particle_v, model.wall_normal, model.wall_depth, *lists, p, dt],
-            [state_out.particle_x, state_out.particle_v, self.counters],
+            [state_in.particle_x, state_out.particle_v, model.wall_normal, model.wall_depth, *lists, p, self.scalars],
+            [state_out.particle_x, state_out.particle_v, self.counters[1:]],
         )
         if self.shifting:
             self._launch(
@@ -331,8 +342,7 @@ class WcsphSolver:
                     *lists,
                     p,
                     self.spec.numerics.shifting,
-                    max_speed,
-                    dt,
+                    self.scalars,
                 ],
                 [state_out.particle_x],
             )

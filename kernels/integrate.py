@@ -3,6 +3,7 @@
 import warp as wp
 
 from .params import SphParams
+from .step import DT
 
 wp.set_module_options({"enable_backward": False})
 
@@ -28,11 +29,12 @@ def clear_vec3(
 def integrate_velocity(
     particle_v: wp.array(dtype=wp.vec3),
     particle_acc: wp.array(dtype=wp.vec3),
-    dt: float,
+    scalars: wp.array(dtype=wp.float64),
     # outputs
     particle_v_star: wp.array(dtype=wp.vec3),
 ):
     i = wp.tid()
+    dt = float(scalars[DT])
     particle_v_star[i] = particle_v[i] + dt * particle_acc[i]
 
 
@@ -46,7 +48,7 @@ def integrate_positions(
     neighbor_count: wp.array(dtype=wp.int32),
     neighbor_index: wp.array(dtype=wp.int32),
     params: SphParams,
-    dt: float,
+    scalars: wp.array(dtype=wp.float64),
     # outputs
     particle_x_out: wp.array(dtype=wp.vec3),
     particle_v_out: wp.array(dtype=wp.vec3),
@@ -55,6 +57,7 @@ def integrate_positions(
     # Safety net, not the boundary condition: a particle that would end up behind the surface of a
     # first-layer wall particle it neighbours is put back on it and loses its inward velocity.
     i = wp.tid()
+    dt = float(scalars[DT])
     xi = particle_x[i]
     vi = particle_v[i]
     x_new = xi + dt * vi
@@ -80,3 +83,19 @@ def integrate_positions(
                         wp.atomic_add(guard_count, 0, 1)
     particle_x_out[i] = x_new
     particle_v_out[i] = vi
+
+
+@wp.kernel
+def advect_positions(
+    particle_x: wp.array(dtype=wp.vec3),
+    particle_v: wp.array(dtype=wp.vec3),
+    scalars: wp.array(dtype=wp.float64),
+    # outputs
+    particle_x_out: wp.array(dtype=wp.vec3),
+    particle_v_out: wp.array(dtype=wp.vec3),
+):
+    # x = x + dt u for a scene without solids: no wall guard, no neighbour loop
+    i = wp.tid()
+    dt = float(scalars[DT])
+    particle_x_out[i] = particle_x[i] + dt * particle_v[i]
+    particle_v_out[i] = particle_v[i]

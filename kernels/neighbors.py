@@ -38,9 +38,12 @@ def fill_neighbors(
     particle_x: wp.array(dtype=wp.vec3),
     radius: float,
     neighbor_start: wp.array(dtype=wp.int32),
+    capacity: int,
     # outputs
     neighbor_index: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
 ):
+    # rows past ``capacity`` are dropped (the graph path checks the total and grows the list)
     i = wp.tid()
     xi = particle_x[i]
     k = neighbor_start[i]
@@ -51,8 +54,11 @@ def fill_neighbors(
         if j != i:
             d = xi - particle_x[j]
             if wp.dot(d, d) < r2:
-                neighbor_index[k] = j
+                if k < capacity:
+                    neighbor_index[k] = j
                 k += 1
+    if k > capacity:
+        neighbor_count[i] = 0  # a row that does not fit is emptied: later passes never read past the list
 
 
 @wp.kernel

@@ -18,3 +18,23 @@ class SphParams:
     viscosity: float  # dynamic viscosity mu [Pa s]
     eta2: float  # (0.01 h)^2 [m^2], regularises 1/r^2 in Laplacian-type sums
     gravity: wp.vec3  # [m/s^2]
+
+
+# Neighbour passes come in two forms.  The row kernel runs one block of ROW_LANES threads per particle:
+# the lanes stride through the particle's neighbour row (coalesced loads, many in flight) and a tile
+# reduction adds their parts; it wins on a GPU that a thread per particle cannot fill (small scenes, where
+# every pass is one thread's chain of dependent loads).  Its ``_plain`` twin (a thread per particle, the
+# same code with one lane) wins on large scenes and on the CPU.  On the CPU device a block is one thread,
+# so both sum in list order; on the GPU the row kernel's lane sums differ from it by float32 rounding.
+ROW_LANES = 32
+
+
+def row_kernel(plain):
+    """Decorator: mark a kernel as the row form of the thread-per-particle kernel ``plain``."""
+
+    def mark(kernel):
+        kernel.dropsph_row_lanes = ROW_LANES
+        kernel.dropsph_plain = plain
+        return kernel
+
+    return mark

@@ -1,0 +1,193 @@
+"""Per-step scalars kept on the device, so a step needs no host round trip (and can be a CUDA graph).
+
+``scalars`` (float64) holds the step's time bookkeeping at the indices below; the kernels that need the
+step size read ``scalars[DT]`` instead of taking dt as an argument, so one captured graph serves every
+step.  The adaptive step is computed here with the same float64 operations, in the same order, as the
+host formula it replaced (``Solver.time_step_limit``): the results are bit-for-bit those of the host path.
+
+``flags`` (int32): [non-finite count, wall-guard hits, error code, loop condition, steps, PPE iterations].
+"""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+# scalars (float64)
+DT = wp.constant(0)  # step used [s]
+DENSITY_DT = wp.constant(1)  # adaptive step, >= DT [s] (density-invariance source)
+MAX_SPEED = wp.constant(2)  # max |u| at the start of the step [m/s]
+MAX_ACC = wp.constant(3)  # max |a| of the non-pressure accelerations [m/s^2]
+TIME = wp.constant(4)  # simulated time [s] (graph mode; the host keeps it in eager mode)
+TARGET = wp.constant(5)  # time to land on [s] (graph mode)
+DT_REQUEST = wp.constant(6)  # fixed dt [s] if > 0, else adaptive
+DT_CAP = wp.constant(7)  # upper bound of the adaptive dt [s] (landing on frames)
+MAX_SPEED_SEEN = wp.constant(8)  # max of MAX_SPEED over the steps of a frame
+DT_SCALE = wp.constant(9)  # factor on the adaptive dt (a retried step's back-off), 1 otherwise
+SCALAR_COUNT = 10
+
+# flags (int32)
+NONFINITE = wp.constant(0)
+GUARD_HITS = wp.constant(1)
+ERROR = wp.constant(2)  # 0 ok, 1 non-finite state, 2 dt below dt_min, 3 neighbour list overflow
+RUNNING = wp.constant(3)  # loop condition of the frame graph
+STEPS = wp.constant(4)
+PPE_ITERATIONS = wp.constant(5)
+FLAG_COUNT = 6
+
+ERROR_NONFINITE = 1
+ERROR_DT_MIN = 2
+ERROR_NEIGHBORS = 3
+
+# one atomic per thread instead of one per particle (same-address atomics serialise on the GPU)
+REDUCE_THREADS = 16384
+
+
+@wp.struct
+class StepLimits:
+    dt_max: wp.float64  # [s]
+    cfl_dx: wp.float64  # cfl * dx [m]
+    force_number: wp.float64  # [-]
+    dx: wp.float64  # [m]
+    fixed_limit: wp.float64  # min(viscous limit, term limits) [s] (inf if none)
+    dt_min: wp.float64  # [s]
+    eps: wp.float64  # landing tolerance [s] (1e-9 frame durations)
+
+
+@wp.kernel
+def compute_step_maxima(
+    particle_v: wp.array(dtype=wp.vec3),
+    particle_acc: wp.array(dtype=wp.vec3),
+    count: int,
+    # outputs
+    maxima: wp.array(dtype=float),
+    nonfinite_count: wp.array(dtype=wp.int32),
+):
+    # maxima[0] = max |u|, maxima[1] = max |a| (grid-stride: max is order-free, so the result is exact)
+    t = wp.tid()
+    stride = wp.int32(REDUCE_THREADS)
+    sv_max = float(0.0)
+    sa_max = float(0.0)
+    bad = int(0)
+    i = t
+    while i < count:
+        sv = wp.length(particle_v[i])
+        sa = wp.length(particle_acc[i])
+        if wp.isfinite(sv) and wp.isfinite(sa):
+            sv_max = wp.max(sv_max, sv)
+            sa_max = wp.max(sa_max, sa)
+        else:
+            bad += 1
+        i += stride
+    wp.atomic_max(maxima, 0, sv_max)
+    wp.atomic_max(maxima, 1, sa_max)
+    if bad > 0:
+        wp.atomic_add(nonfinite_count, 0, bad)
+
+
+@wp.kernel
+def compute_time_step(
+    maxima: wp.array(dtype=float),
+    limits: StepLimits,
+    # outputs
+    scalars: wp.array(dtype=wp.float64),
+    flags: wp.array(dtype=wp.int32),
+):
+    ms = wp.float64(maxima[0])
+    ma = wp.float64(maxima[1])
+    zero = wp.float64(0.0)
+    lim = limits.dt_max
+    if ms > zero:
+        lim = wp.min(lim, limits.cfl_dx / ms)
+    if ma > zero:
+        lim = wp.min(lim, limits.force_number * wp.sqrt(limits.dx / ma))
+    lim = wp.min(lim, limits.fixed_limit)
+    dt = scalars[DT_REQUEST]
+    if dt <= zero:
+        dt = scalars[DT_SCALE] * lim
+        cap = scalars[DT_CAP]
+        if dt < limits.dt_min:
+            flags[ERROR] = ERROR_DT_MIN
+        elif cap < dt:
+            dt = cap
+        elif cap < wp.float64(2.0) * dt:
+            dt = wp.float64(0.5) * cap  # two even steps to the frame instead of a full one and a sliver
+    if flags[NONFINITE] > 0:
+        flags[ERROR] = ERROR_NONFINITE
+    scalars[DT] = dt
+    scalars[DENSITY_DT] = wp.max(dt, lim)
+    scalars[MAX_SPEED] = ms
+    scalars[MAX_ACC] = ma
+
+
+@wp.kernel
+def set_frame_cap(scalars: wp.array(dtype=wp.float64)):
+    # graph mode: the remaining time to the frame bounds the adaptive step
+    scalars[DT_CAP] = scalars[TARGET] - scalars[TIME]
+
+
+@wp.kernel
+def finish_step(
+    limits: StepLimits,
+    ppe_iterations: int,
+    # outputs
+    scalars: wp.array(dtype=wp.float64),
+    flags: wp.array(dtype=wp.int32),
+):
+    # graph mode: advance the clock of a committed step, decide whether the frame loop goes on
+    if flags[ERROR] != 0:
+        flags[RUNNING] = 0
+        return
+    scalars[TIME] = scalars[TIME] + scalars[DT]
+    scalars[MAX_SPEED_SEEN] = wp.max(scalars[MAX_SPEED_SEEN], scalars[MAX_SPEED])
+    flags[STEPS] = flags[STEPS] + 1
+    flags[PPE_ITERATIONS] = flags[PPE_ITERATIONS] + ppe_iterations
+    if scalars[TARGET] - scalars[TIME] > limits.eps:
+        flags[RUNNING] = 1
+    else:
+        flags[RUNNING] = 0
+
+
+@wp.kernel
+def commit_vec3(src: wp.array(dtype=wp.vec3), flags: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.vec3)):
+    # graph mode: a failed step leaves the last good state in place
+    i = wp.tid()
+    if flags[ERROR] == 0:
+        dst[i] = src[i]
+
+
+@wp.kernel
+def restore_vec3(saved: wp.array(dtype=wp.vec3), flags: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.vec3)):
+    # graph mode: undo a failed step's update of solver state that lives across steps (lagged grad p)
+    i = wp.tid()
+    if flags[ERROR] != 0:
+        dst[i] = saved[i]
+
+
+@wp.kernel
+def commit_float(src: wp.array(dtype=float), flags: wp.array(dtype=wp.int32), dst: wp.array(dtype=float)):
+    i = wp.tid()
+    if flags[ERROR] == 0:
+        dst[i] = src[i]
+
+
+@wp.kernel
+def commit_int(src: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.int32)):
+    i = wp.tid()
+    if flags[ERROR] == 0:
+        dst[i] = src[i]
+
+
+@wp.kernel
+def check_neighbor_capacity(
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    last: int,
+    capacity: int,
+    # outputs
+    needed: wp.array(dtype=wp.int32),
+    flags: wp.array(dtype=wp.int32),
+):
+    total = neighbor_start[last] + neighbor_count[last]
+    needed[0] = total
+    if total > capacity:
+        flags[ERROR] = ERROR_NEIGHBORS

@@ -1,0 +1,148 @@
+"""The fast paths give the results of the plain one: the graph-replayed frame equals host-driven steps bit
+for bit, the device time step equals the host formula, the neighbour list survives overflow, and the
+engine reproduces the positions of the engine before the speed work (main at f316f07)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import warp as wp
+from conftest import load_scene
+
+from dropsph_warp import Simulation
+from dropsph_warp.kernels import step as stk
+from dropsph_warp.neighbors import NeighborList, brute_force_neighbors
+
+DATA = Path(__file__).parent / "data"
+# no step guard: a frame graph cannot retry a step (and a retry would make the two runs differ)
+SMALL = ["numerics.particle_spacing=5e-4", "output.fps=4000.0", "numerics.step_retries=0"]
+JACOBI = ['numerics.pressure_solver="jacobi"', "numerics.pressure_max_iterations=20"]
+SCENES = {
+    "plain": [],
+    "laplace_wetting": [
+        "physics.surface_tension=0.072",
+        'physics.surface_tension_model="laplace_pressure"',
+        'physics.wetting="contact_force"',
+    ],
+    "akinci_no_solids": [
+        "physics.surface_tension=0.072",
+        "physics.gravity=[0.0, 0.0, 0.0]",
+        "numerics.curvature_weight=0.0",
+    ],
+}
+
+
+def _pair(overrides, **kwargs):
+    spec = load_scene("droplet_on_plate.toml", *SMALL, *JACOBI, *overrides)
+    if kwargs.pop("no_solids", False):
+        spec = type(spec)(**{**spec.__dict__, "solids": ()})
+    eager = Simulation(spec, "cpu", fixed_ppe_iterations=20)
+    graph = Simulation(spec, "cpu", fixed_ppe_iterations=20, graph=True)
+    return eager, graph
+
+
+@pytest.mark.parametrize("case", sorted(SCENES))
+def test_graph_frames_equal_eager_steps(case):
+    eager, graph = _pair(SCENES[case], no_solids=case.endswith("no_solids"))
+    for _ in range(2):
+        eager.advance_frame()
+        graph.advance_frame()
+    assert graph.steps == eager.steps > 4
+    assert graph.time == eager.time
+    np.testing.assert_array_equal(graph.positions(), eager.positions())
+    np.testing.assert_array_equal(graph.velocities(), eager.velocities())
+    np.testing.assert_array_equal(graph.pressure(), eager.pressure())
+    assert graph.ppe_iterations_total == eager.ppe_iterations_total
+
+
+def test_row_kernels_equal_thread_kernels_on_cpu():
+    """The GPU's row kernels (a block per particle; one lane on the CPU) sum in the thread kernels' order."""
+    spec = load_scene("droplet_on_plate.toml", *SMALL, *SCENES["laplace_wetting"])
+    rows, threads = Simulation(spec, "cpu", row_kernels=True), Simulation(spec, "cpu", row_kernels=False)
+    for _ in range(3):
+        assert rows.step().dt == threads.step().dt
+    np.testing.assert_array_equal(rows.positions(), threads.positions())
+    np.testing.assert_array_equal(rows.pressure(), threads.pressure())
+
+
+def test_graph_grows_an_overflowing_neighbor_list():
+    eager, graph = _pair([])
+    eager.advance_frame()
+    graph.step()
+    nb = graph.solver.neighbors
+    nb.index = wp.zeros(nb.total // 2, dtype=wp.int32, device="cpu")  # far too small for the next step
+    nb.total = 0
+    graph.advance_frame()
+    assert nb.index.shape[0] > eager.solver.neighbors.total
+    np.testing.assert_array_equal(graph.positions(), eager.positions())
+
+
+def test_device_time_step_equals_host_formula():
+    laplace = 'physics.surface_tension_model="laplace_pressure"'
+    spec = load_scene("droplet_on_plate.toml", *SMALL, "physics.surface_tension=0.05", laplace)
+    sim = Simulation(spec, "cpu")
+    solver = sim.solver
+    rng = np.random.default_rng(5)
+    maxima = wp.zeros(2, dtype=float, device="cpu")
+    for speed, acc in [(0.0, 0.0), (1.0, 9.81), *rng.uniform(0.0, 50.0, size=(20, 2)), (3e3, 1e9)]:
+        for cap in (math.inf, 1.3e-5, 3e-6):
+            m = np.array([speed, acc], dtype=np.float32)
+            maxima.assign(m)
+            hs = np.zeros(stk.SCALAR_COUNT)
+            hs[stk.DT_CAP] = cap
+            hs[stk.DT_SCALE] = 1.0
+            solver.scalars.assign(hs)
+            solver.flags.zero_()
+            outputs = [solver.scalars, solver.flags]
+            wp.launch(stk.compute_time_step, 1, [maxima, solver._limits()], outputs, device="cpu")
+            got = solver.scalars.numpy()
+            want = solver.time_step_limit(float(m[0]), float(m[1]))
+            dt = want
+            if cap < dt:
+                dt = cap
+            elif cap < 2.0 * dt:
+                dt = 0.5 * cap
+            assert got[stk.DT] == dt and got[stk.DENSITY_DT] == max(dt, want)
+
+
+def test_neighbor_overflow_is_flagged_and_safe():
+    rng = np.random.default_rng(11)
+    pts = rng.uniform(-0.004, 0.004, size=(600, 3))
+    x = wp.array(pts.astype(np.float32), dtype=wp.vec3, device="cpu")
+    nl = NeighborList(0.0015, 3, "cpu")
+    want = brute_force_neighbors(pts, len(pts), 0.0015)
+    total = sum(len(s) for s in want)
+    nl.reserve(len(pts), total // 3)
+    needed = wp.zeros(1, dtype=wp.int32, device="cpu")
+    flags = wp.zeros(stk.FLAG_COUNT, dtype=wp.int32, device="cpu")
+    nl.build(x, len(pts), check=(needed, flags))
+    assert flags.numpy()[stk.ERROR] == stk.ERROR_NEIGHBORS and needed.numpy()[0] == total
+    start, count = nl.start.numpy(), nl.count.numpy()
+    assert ((count == 0) | (start + count <= nl.index.shape[0])).all()  # no row reaches past the list
+    assert (count > 0).any()
+    nl.reserve(len(pts), total)
+    flags.zero_()
+    nl.build(x, len(pts), check=(needed, flags))
+    assert flags.numpy()[stk.ERROR] == 0
+    assert nl.as_sets() == want
+
+
+@pytest.mark.parametrize("solver", ["cg", "jacobi"])
+def test_same_steps_as_engine_before_speed_work(solver):
+    """Six adaptive steps of the default scene match the engine before the speed work (main at f316f07,
+    generated there on this project's 2-core Xeon CPU; bit for bit on it, 1e-6 dx allowed for another CPU's
+    floating-point contraction). Regenerate (same six steps on the parent commit) only when the physics of
+    these passes changes on purpose."""
+    ref = np.load(DATA / "engine_f316f07_steps.npz")
+    extra = [] if solver == "cg" else ['numerics.pressure_solver="jacobi"', "numerics.pressure_max_iterations=30"]
+    spec = load_scene("droplet_on_plate.toml", "numerics.particle_spacing=5e-4", *extra)
+    sim = Simulation(spec, "cpu")
+    dts = [sim.step().dt for _ in range(6)]
+    dx = spec.numerics.particle_spacing
+    np.testing.assert_allclose(dts, ref[f"{solver}_dt"], rtol=1e-6, atol=0)
+    assert np.abs(sim.positions() - ref[f"{solver}_x"]).max() <= 1e-6 * dx
+    p_ref = ref[f"{solver}_p"]
+    assert np.abs(sim.pressure() - p_ref).max() <= 1e-5 * np.abs(p_ref).max()
