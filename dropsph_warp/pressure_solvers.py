@@ -131,6 +131,51 @@ class JacobiSolver:
             wp.copy(pressure, cur)
         return SolveResult(it, rel, rel <= self.tolerance)
 
+    def solve_captured(self, op: PressureOperator, rhs, diag, pressure, scalars, flags) -> SolveResult:
+        """The same solve with no host read (graph-capturable): fixed sweeps, or the convergence loop in
+        ``wp.capture_while`` with the residual checked in ``wp.capture_if`` every ``check_every`` sweeps (the
+        host loop's decisions on the same values, so the same iterates).  Iterations, the final residual and
+        unconverged solves are added to ``flags`` / ``scalars`` (kernels/step.py), not returned."""
+        if self.fixed_iterations is not None:
+            return self.solve_fixed(op, rhs, diag, pressure)
+        from .kernels import step as stk
+
+        n = op.n
+        ws = self.ws
+        ws.ensure(n, ("other", "ap", "res"))
+        if getattr(self, "_ctrl", None) is None:
+            d = self.device
+            self._red = wp.zeros(2, dtype=float, device=d)
+            self._ctrl = wp.zeros(3, dtype=wp.int32, device=d)
+            self._check = wp.zeros(1, dtype=wp.int32, device=d)
+            self._rel = wp.zeros(1, dtype=wp.float64, device=d)
+        red, ctrl, check, rel = self._red, self._ctrl, self._check, self._rel
+        tol, max_it = float(self.tolerance), int(self.max_iterations)
+
+        def residual_norm():
+            op.apply(pressure, ws.ap)
+            wp.launch(pk.solve_residual, dim=n, inputs=[rhs, ws.ap], outputs=[ws.res], device=self.device)
+            wp.utils.array_inner(ws.res, ws.res, out=red[1:2])
+
+        def check_residual():
+            residual_norm()
+            wp.launch(stk.jacobi_check, dim=1, inputs=[red, tol, max_it], outputs=[ctrl, rel], device=self.device)
+
+        def sweep():
+            # one sweep into the scratch buffer and back, so every loop pass is the same graph
+            op.launch(pk.solve_jacobi_sweep, [*op.args, rhs, diag, self.relaxation, pressure], [ws.other])
+            wp.copy(pressure, ws.other)
+            wp.launch(stk.jacobi_count, dim=1, inputs=[self.check_every, max_it, ctrl, check], device=self.device)
+            wp.capture_if(check, check_residual)
+
+        wp.utils.array_inner(rhs, rhs, out=red[0:1])
+        residual_norm()
+        wp.launch(stk.jacobi_start, dim=1, inputs=[red, tol, max_it], outputs=[ctrl, rel], device=self.device)
+        wp.launch(stk.zero_if_flagged, dim=n, inputs=[ctrl, pressure], device=self.device)
+        wp.capture_while(ctrl[0:1], sweep)
+        wp.launch(stk.jacobi_finish, dim=1, inputs=[ctrl, rel, tol], outputs=[scalars, flags], device=self.device)
+        return SolveResult(0, math.nan, True)
+
     def solve_fixed(self, op: PressureOperator, rhs: wp.array, diag: wp.array, pressure: wp.array) -> SolveResult:
         """Exactly ``fixed_iterations`` sweeps, no residual check and no host read (graph-capturable).
         The residual is not computed (NaN in the result)."""

@@ -49,12 +49,14 @@ def neighbors_per_particle(spec) -> float:
     return math.pi * q * q if spec.dimension == 2 else 4.0 / 3.0 * math.pi * q**3
 
 
-def _fluid_device_bytes(spec) -> float:
+def _fluid_device_bytes(spec, cpu: bool = True) -> float:
     vec3, f32, i32, mat33 = 12, 4, 4, 36
     state = vec3 + vec3 + f32 + f32 + i32  # x, v, density, pressure, free surface
     solver = f32 + vec3 + mat33 + vec3 + vec3 + f32 + f32 + vec3  # div r, colour grad, L, a, u*, b, diag, grad p
     neighbours = 2 * i32 + NEIGHBOR_HEADROOM * neighbors_per_particle(spec) * i32  # start, count, index
     ppe = 4 * f32 if spec.numerics.pressure_solver == "cg" else 3 * f32
+    if cpu:  # the CPU path caches a_ij per neighbour-list entry (Solver.cache_ppe_coefficients)
+        ppe += NEIGHBOR_HEADROOM * neighbors_per_particle(spec) * f32
     guard = vec3 if spec.numerics.step_retries > 0 else 0  # saved lagged gradient
     terms = 0
     phys = spec.physics
@@ -101,8 +103,9 @@ def estimate_wall_particles(spec) -> float:
     return total
 
 
-def estimate_memory(spec) -> MemoryEstimate:
-    """The bytes a run of ``spec`` needs (see the module docstring)."""
+def estimate_memory(spec, device=None) -> MemoryEstimate:
+    """The bytes a run of ``spec`` needs on ``device`` (a Warp device; None: the CPU) (see the module
+    docstring)."""
     from .scene_parser import estimate_fluid_particles
 
     n = estimate_fluid_particles(spec)
@@ -110,7 +113,8 @@ def estimate_memory(spec) -> MemoryEstimate:
     # host: float64 fluid x, v and int64 ids, float64 wall positions, normals, depths and the float32 staging
     host = n * (24 + 24 + 8 + 24 + 12) + m * (24 + 24 + 8 + 4 + 24 + 12)
     grid_cells = (128**3 if spec.dimension == 3 else 512 * 512) * 2 * 4
-    return MemoryEstimate(n, m, _fluid_device_bytes(spec), _wall_device_bytes(), host, grid_cells)
+    cpu = device is None or not device.is_cuda
+    return MemoryEstimate(n, m, _fluid_device_bytes(spec, cpu), _wall_device_bytes(), host, grid_cells)
 
 
 def available_memory(device) -> tuple[float, str]:
@@ -134,7 +138,7 @@ def _size(b: float) -> str:
 
 def check_memory(spec, device) -> MemoryEstimate:
     """Raise an InputError when ``spec`` needs more than USABLE_FRACTION of ``device``'s free memory."""
-    est = estimate_memory(spec)
+    est = estimate_memory(spec, device)
     free, source = available_memory(device)
     need = est.device_bytes + (est.host_bytes if device.is_cpu else 0.0)
     if device.is_cuda:

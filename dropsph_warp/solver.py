@@ -15,8 +15,9 @@ Two ways to run it.  :meth:`Solver.step` launches the passes one by one and read
 and the PPE residual back on the host (CPU, and CUDA by default).  On CUDA, :meth:`Solver.run_frame`
 replays the same passes as one CUDA graph per frame (the step loop in ``wp.capture_while``): dt, the
 clock and the error checks stay on the device and the host synchronises once per frame.  The graph path
-needs a fixed number of PPE iterations (Jacobi, ``fixed_ppe_iterations``) and reproduces the host path
-bit for bit (tests/test_speed_parity.py, benchmarks/bench_gpu_speed.py).
+needs the Jacobi PPE (its convergence loop runs in ``wp.capture_while`` too, or a fixed number of sweeps
+with ``fixed_ppe_iterations``) and reproduces the host path bit for bit (tests/test_speed_parity.py,
+benchmarks/bench_gpu_speed.py).  Warp's API capture runs the same graphs on the CPU device.
 """
 
 from __future__ import annotations
@@ -59,7 +60,7 @@ class Solver:
     """Advances a :class:`State` of a :class:`Model` by one ISPH step. Owns all scratch buffers.
 
     fixed_ppe_iterations: if set, the Jacobi PPE solve runs exactly this many sweeps with no residual
-    check (comparable timings; required by the graph path).
+    check (comparable timings).
     row_kernels: run the neighbour passes as row kernels (a block of threads per particle,
     kernels/params.py) or thread-per-particle; None picks rows on a GPU below ``ROW_KERNEL_MAX_PARTICLES``
     fluid particles (measured crossover, benchmarks/bench_gpu_speed.py) and threads on the CPU.
@@ -309,7 +310,9 @@ class Solver:
         if state_out.particle_pressure is not state_in.particle_pressure:
             wp.copy(state_out.particle_pressure, state_in.particle_pressure)
         if captured:
-            result = self.pressure_solver.solve_fixed(self.operator, self.rhs, self.diag, state_out.particle_pressure)
+            result = self.pressure_solver.solve_captured(
+                self.operator, self.rhs, self.diag, state_out.particle_pressure, self.scalars, self.flags
+            )
         else:
             result = self.pressure_solver.solve(self.operator, self.rhs, self.diag, state_out.particle_pressure)
         if self.launched is not None:
@@ -377,8 +380,8 @@ class Solver:
     def graph_supported(self) -> str | None:
         """None if :meth:`run_frame` can run this scene, else why not (CUDA graphs on the GPU; Warp's API
         capture replays the same launches on the CPU device)."""
-        if self.fixed_ppe_iterations is None or self.pressure_solver.name != "jacobi":
-            return "the graph path needs the Jacobi PPE with fixed_ppe_iterations"
+        if self.pressure_solver.name != "jacobi":
+            return "the graph path needs numerics.pressure_solver = 'jacobi' (CG reads its dot products on the host)"
         return None
 
     def _step_body(self, a: State, b: State, limits) -> None:
@@ -427,7 +430,9 @@ class Solver:
         hs[stk.DT_CAP] = math.inf
         hs[stk.DT_SCALE] = 1.0
         self.scalars.assign(hs)
-        self.flags.assign(np.array([0, 0, 0, 1, 0, 0], dtype=np.int32))
+        flags = np.zeros(stk.FLAG_COUNT, dtype=np.int32)
+        flags[stk.RUNNING] = 1
+        self.flags.assign(flags)
 
     def run_frame(self, a: State, b: State, time: float, target: float) -> tuple[StepInfo, int]:
         """Steps from ``time`` to ``target`` [s] on the device, state in ``a`` (``b`` is scratch).
@@ -442,7 +447,7 @@ class Solver:
             raise RuntimeError(why)
         loop = wp.is_conditional_graph_supported()
         self._set_clock(time, target)
-        steps = iterations = guard = 0
+        steps = iterations = guard = unconverged = 0
         max_speed = 0.0
         while True:
             wp.capture_launch(self._graph(a, b, loop))
@@ -452,6 +457,7 @@ class Solver:
             iterations += int(flags[stk.PPE_ITERATIONS])
             guard += int(flags[stk.GUARD_HITS])
             max_speed = max(max_speed, float(scalars[stk.MAX_SPEED_SEEN]))
+            unconverged += int(flags[stk.PPE_UNCONVERGED])
             error = int(flags[stk.ERROR])
             if error == stk.ERROR_NEIGHBORS:
                 # grow the list (a step that did not fit left the state untouched) and carry on
@@ -466,7 +472,8 @@ class Solver:
             if loop or flags[stk.RUNNING] == 0:
                 break
             self._set_clock(float(scalars[stk.TIME]), target)
-        info = StepInfo(float(scalars[stk.DT]), iterations, math.nan, True, max_speed, guard)
+        residual = math.nan if self.fixed_ppe_iterations is not None else float(scalars[stk.PPE_RESIDUAL])
+        info = StepInfo(float(scalars[stk.DT]), iterations, residual, unconverged == 0, max_speed, guard)
         return info, steps
 
     def launch_steps(self, a: State, b: State, count: int) -> None:

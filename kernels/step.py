@@ -5,7 +5,8 @@ step size read ``scalars[DT]`` instead of taking dt as an argument, so one captu
 step.  The adaptive step is computed here with the same float64 operations, in the same order, as the
 host formula it replaced (``Solver.time_step_limit``): the results are bit-for-bit those of the host path.
 
-``flags`` (int32): [non-finite count, wall-guard hits, error code, loop condition, steps, PPE iterations].
+``flags`` (int32): [non-finite count, wall-guard hits, error code, loop condition, steps, PPE iterations,
+unconverged PPE solves].
 """
 
 import warp as wp
@@ -23,7 +24,8 @@ DT_REQUEST = wp.constant(6)  # fixed dt [s] if > 0, else adaptive
 DT_CAP = wp.constant(7)  # upper bound of the adaptive dt [s] (landing on frames)
 MAX_SPEED_SEEN = wp.constant(8)  # max of MAX_SPEED over the steps of a frame
 DT_SCALE = wp.constant(9)  # factor on the adaptive dt (a retried step's back-off), 1 otherwise
-SCALAR_COUNT = 10
+PPE_RESIDUAL = wp.constant(10)  # largest final relative PPE residual of the frame's steps (checked Jacobi)
+SCALAR_COUNT = 11
 
 # flags (int32)
 NONFINITE = wp.constant(0)
@@ -32,7 +34,8 @@ ERROR = wp.constant(2)  # 0 ok, 1 non-finite state, 2 dt below dt_min, 3 neighbo
 RUNNING = wp.constant(3)  # loop condition of the frame graph
 STEPS = wp.constant(4)
 PPE_ITERATIONS = wp.constant(5)
-FLAG_COUNT = 6
+PPE_UNCONVERGED = wp.constant(6)  # steps whose PPE stopped above its tolerance
+FLAG_COUNT = 7
 
 ERROR_NONFINITE = 1
 ERROR_DT_MIN = 2
@@ -191,3 +194,84 @@ def check_neighbor_capacity(
     needed[0] = total
     if total > capacity:
         flags[ERROR] = ERROR_NEIGHBORS
+
+
+# -- the Jacobi PPE with its convergence check on the device (graph path) ---------------------------
+# ctrl (int32): [loop condition, sweeps done, right-hand side is zero]; red (float32): [b.b, r.r]
+
+
+@wp.kernel
+def jacobi_start(
+    red: wp.array(dtype=float),
+    tolerance: wp.float64,
+    max_iterations: int,
+    # outputs
+    ctrl: wp.array(dtype=wp.int32),
+    rel: wp.array(dtype=wp.float64),
+):
+    # the host path's _norm: sqrt(max(float(inner), 0)) in double, then the relative residual
+    zero = wp.float64(0.0)
+    b_norm = wp.sqrt(wp.max(wp.float64(red[0]), zero))
+    ctrl[1] = 0
+    if b_norm == zero:
+        ctrl[0] = 0
+        ctrl[2] = 1
+        rel[0] = zero
+        return
+    ctrl[2] = 0
+    rel[0] = wp.sqrt(wp.max(wp.float64(red[1]), zero)) / b_norm
+    if rel[0] > tolerance and max_iterations > 0:
+        ctrl[0] = 1
+    else:
+        ctrl[0] = 0
+
+
+@wp.kernel
+def zero_if_flagged(ctrl: wp.array(dtype=wp.int32), values: wp.array(dtype=float)):
+    if ctrl[2] != 0:
+        values[wp.tid()] = 0.0
+
+
+@wp.kernel
+def jacobi_count(
+    check_every: int, max_iterations: int, ctrl: wp.array(dtype=wp.int32), check: wp.array(dtype=wp.int32)
+):
+    # one sweep done; check the residual every check_every sweeps and at the last one (as the host loop)
+    ctrl[1] = ctrl[1] + 1
+    if ctrl[1] % check_every == 0 or ctrl[1] >= max_iterations:
+        check[0] = 1
+    else:
+        check[0] = 0
+
+
+@wp.kernel
+def jacobi_check(
+    red: wp.array(dtype=float),
+    tolerance: wp.float64,
+    max_iterations: int,
+    # outputs
+    ctrl: wp.array(dtype=wp.int32),
+    rel: wp.array(dtype=wp.float64),
+):
+    zero = wp.float64(0.0)
+    b_norm = wp.sqrt(wp.max(wp.float64(red[0]), zero))
+    rel[0] = wp.sqrt(wp.max(wp.float64(red[1]), zero)) / b_norm
+    if rel[0] > tolerance and ctrl[1] < max_iterations:
+        ctrl[0] = 1
+    else:
+        ctrl[0] = 0
+
+
+@wp.kernel
+def jacobi_finish(
+    ctrl: wp.array(dtype=wp.int32),
+    rel: wp.array(dtype=wp.float64),
+    tolerance: wp.float64,
+    # outputs
+    scalars: wp.array(dtype=wp.float64),
+    flags: wp.array(dtype=wp.int32),
+):
+    flags[PPE_ITERATIONS] = flags[PPE_ITERATIONS] + ctrl[1]
+    scalars[PPE_RESIDUAL] = wp.max(scalars[PPE_RESIDUAL], rel[0])
+    if rel[0] > tolerance:
+        flags[PPE_UNCONVERGED] = flags[PPE_UNCONVERGED] + 1

@@ -2,13 +2,22 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 from conftest import load_scene
 
 from dropsph_warp import Simulation
 from dropsph_warp.plan import describe_plan, planned_kernels
+from dropsph_warp.terms import ContactForceBreinlinger2013, SurfaceTensionAkinci2013, SurfaceTensionLaplacePressure
 
 SMALL = ["numerics.particle_spacing=5e-4", "output.frames=1"]
+SIGMA = ["physics.surface_tension=0.072", 'physics.surface_tension_model="laplace_pressure"']
+WETTING = [*SIGMA, 'physics.wetting="contact_force"']
+NO_SOLIDS = "<no solids>"  # the default scene without its plate
+LAPLACE = set(SurfaceTensionLaplacePressure.kernel_names)
+AKINCI = set(SurfaceTensionAkinci2013.kernel_names) - LAPLACE
+CONTACT = set(ContactForceBreinlinger2013.kernel_names)
 
 CASES = {
     "default": (
@@ -21,13 +30,21 @@ CASES = {
     "no_gravity": (["physics.gravity=[0.0, 0.0, 0.0]"], {"clear_vec3"}, {"apply_gravity"}),
     "no_shifting": (["numerics.shifting=0.0"], set(), {"apply_shifting"}),
     "jacobi": (['numerics.pressure_solver="jacobi"'], {"solve_jacobi_sweep"}, {"solve_cg_step", "solve_cg_direction"}),
+    # sigma = 0: no normals, no cohesion, no curvature, no triple line
+    "sigma_zero": ([], {"integrate_positions"}, LAPLACE | AKINCI | CONTACT),
+    "laplace_no_wetting": (SIGMA, LAPLACE, AKINCI | CONTACT),
+    "laplace_wetting": (WETTING, LAPLACE | CONTACT, AKINCI),
+    # no solids: no wall guard in the position update, no triple-line pass even with wetting asked for
+    "no_solids": ([*WETTING, NO_SOLIDS], {"advect_positions"} | LAPLACE, {"integrate_positions"} | CONTACT),
 }
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_plan_follows_scene_and_matches_launches(case):
     overrides, must_have, must_not = CASES[case]
-    spec = load_scene("droplet_on_plate.toml", *SMALL, *overrides)
+    spec = load_scene("droplet_on_plate.toml", *SMALL, *(o for o in overrides if o != NO_SOLIDS))
+    if NO_SOLIDS in overrides:
+        spec = replace(spec, solids=())
     plan = planned_kernels(spec)
     assert must_have <= plan, f"missing {must_have - plan}"
     assert not (must_not & plan), f"unexpected {must_not & plan}"

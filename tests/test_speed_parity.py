@@ -5,6 +5,7 @@ engine reproduces the positions of the engine before the speed work (main at f31
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -35,18 +36,29 @@ SCENES = {
 }
 
 
-def _pair(overrides, **kwargs):
+def _pair(overrides, no_solids=False, fixed=20):
     spec = load_scene("droplet_on_plate.toml", *SMALL, *JACOBI, *overrides)
-    if kwargs.pop("no_solids", False):
-        spec = type(spec)(**{**spec.__dict__, "solids": ()})
-    eager = Simulation(spec, "cpu", fixed_ppe_iterations=20)
-    graph = Simulation(spec, "cpu", fixed_ppe_iterations=20, graph=True)
+    if no_solids:
+        spec = replace(spec, solids=())
+    eager = Simulation(spec, "cpu", fixed_ppe_iterations=fixed)
+    graph = Simulation(spec, "cpu", fixed_ppe_iterations=fixed, graph=True)
     return eager, graph
 
 
 @pytest.mark.parametrize("case", sorted(SCENES))
 def test_graph_frames_equal_eager_steps(case):
     eager, graph = _pair(SCENES[case], no_solids=case.endswith("no_solids"))
+    _assert_same_frames(eager, graph)
+
+
+def test_graph_convergence_loop_equals_host_loop():
+    """The Jacobi PPE to a tolerance: the device's capture_while/capture_if loop stops where the host's does."""
+    eager, graph = _pair(["numerics.pressure_tolerance=1e-3", "numerics.pressure_max_iterations=45"], fixed=None)
+    _assert_same_frames(eager, graph)
+    assert graph.last_step.ppe_iterations > 0 and math.isfinite(graph.last_step.ppe_residual)
+
+
+def _assert_same_frames(eager, graph):
     for _ in range(2):
         eager.advance_frame()
         graph.advance_frame()
