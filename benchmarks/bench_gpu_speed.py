@@ -335,6 +335,7 @@ def _parity_new(device, folder: Path, dump: Path) -> dict:
     return {
         "engine": "parity_new",
         "frame_steps": fe.steps,
+        "frame_graph_mode": fg.solver.graph_mode,
         "frame_graph_vs_eager_bitwise": bool(np.array_equal(fe.positions(), fg.positions()) and fe.steps == fg.steps),
         "frame_eager_steps_per_s": se / te,
         "frame_graph_steps_per_s": sg / tg,

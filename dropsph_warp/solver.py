@@ -23,6 +23,7 @@ benchmarks/bench_gpu_speed.py).  Warp's API capture runs the same graphs on the 
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -102,6 +103,7 @@ class Solver:
         self.neighbors_needed = wp.zeros(1, dtype=wp.int32, device=d)
         self._host_scalars = np.zeros(stk.SCALAR_COUNT, dtype=np.float64)
         self._graphs: dict = {}
+        self.graph_mode: str | None = None  # run_frame's: "loop" (capture_while), "step" or "eager" (fallbacks)
         self._allocate(model.fluid_count)
 
     def _allocate(self, n: int) -> None:
@@ -445,12 +447,24 @@ class Solver:
         why = self.graph_supported()
         if why is not None:
             raise RuntimeError(why)
-        loop = wp.is_conditional_graph_supported()
+        if self.graph_mode is None:
+            self.graph_mode = "loop" if wp.is_conditional_graph_supported() else "step"
+        while self.graph_mode != "eager":
+            try:
+                graph = self._graph(a, b, self.graph_mode == "loop")
+                break
+            except Exception as exc:  # noqa: BLE001  a driver or Warp that cannot capture this: a simpler graph
+                fallback = "step" if self.graph_mode == "loop" else "eager"
+                warnings.warn(f"{self.graph_mode} graph capture failed ({exc}); using {fallback} mode", stacklevel=2)
+                self.graph_mode = fallback
+        if self.graph_mode == "eager":
+            return self._run_frame_eager(a, b, time, target)
+        loop = self.graph_mode == "loop"
         self._set_clock(time, target)
         steps = iterations = guard = unconverged = 0
         max_speed = 0.0
         while True:
-            wp.capture_launch(self._graph(a, b, loop))
+            wp.capture_launch(graph)
             scalars = self.scalars.numpy()
             flags = self.flags.numpy()
             steps += int(flags[stk.STEPS])
@@ -464,6 +478,7 @@ class Solver:
                 needed = int(self.neighbors_needed.numpy()[0])
                 self.neighbors.reserve(self.model.particle_count, int(needed * 1.25) + 16)
                 self._set_clock(float(scalars[stk.TIME]), target)
+                graph = self._graph(a, b, loop)
                 continue
             if error == stk.ERROR_NONFINITE:
                 raise SimulationError(self._nonfinite_message(a))
@@ -475,6 +490,23 @@ class Solver:
         residual = math.nan if self.fixed_ppe_iterations is not None else float(scalars[stk.PPE_RESIDUAL])
         info = StepInfo(float(scalars[stk.DT]), iterations, residual, unconverged == 0, max_speed, guard)
         return info, steps
+
+    def _run_frame_eager(self, a: State, b: State, time: float, target: float) -> tuple[StepInfo, int]:
+        """run_frame's last resort: host-driven steps, each copied back into ``a``."""
+        eps = 1e-9 / self.spec.output.fps
+        steps = iterations = guard = 0
+        info = None
+        while target - time > eps:
+            info = self.step(a, b, None, target - time)
+            for name in ("particle_x", "particle_v", "particle_density", "particle_pressure", "particle_free_surface"):
+                wp.copy(getattr(a, name), getattr(b, name))
+            time += info.dt
+            steps += 1
+            iterations += info.ppe_iterations
+            guard += info.guard_hits
+        if info is None:
+            return StepInfo(0.0, 0, 0.0, True, 0.0, 0), 0
+        return StepInfo(info.dt, iterations, info.ppe_residual, info.ppe_converged, info.max_speed, guard), steps
 
     def launch_steps(self, a: State, b: State, count: int) -> None:
         """Replay ``count`` single-step graphs (adaptive dt, no frame landing) without synchronising:

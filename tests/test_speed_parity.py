@@ -51,6 +51,14 @@ def test_graph_frames_equal_eager_steps(case):
     _assert_same_frames(eager, graph)
 
 
+@pytest.mark.parametrize("mode", ["step", "eager"])
+def test_graph_fallbacks_equal_eager_steps(mode):
+    """Where a frame cannot be one graph: a graph per step with a host check, or host-driven steps."""
+    eager, graph = _pair([])
+    graph.solver.graph_mode = mode
+    _assert_same_frames(eager, graph)
+
+
 def test_graph_convergence_loop_equals_host_loop():
     """The Jacobi PPE to a tolerance: the device's capture_while/capture_if loop stops where the host's does."""
     eager, graph = _pair(["numerics.pressure_tolerance=1e-3", "numerics.pressure_max_iterations=45"], fixed=None)
