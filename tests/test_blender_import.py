@@ -61,11 +61,11 @@ def _write(path: Path, cls, geometry: str):
     return path
 
 
-@pytest.mark.parametrize("layout", ["single", "clips"])
-def test_blender_imports_the_cache(tmp_path, layout):
+@pytest.mark.parametrize("layout, geometry", [("single", "instancer"), ("clips", "instancer"), ("clips", "points")])
+def test_blender_imports_the_cache(tmp_path, layout, geometry):
     exe = _blender_python()
     cls = UsdClipCacheWriter if layout == "clips" else UsdCacheWriter
-    cache = _write(tmp_path / "cache" / "drop.usdc", cls, "instancer")
+    cache = _write(tmp_path / "cache" / "drop.usdc", cls, geometry)
     out = tmp_path / "blender"
     proc = subprocess.run(
         [exe, str(SCRIPT), str(cache), str(out), *map(str, FRAMES)], capture_output=True, text=True, timeout=300
@@ -77,11 +77,17 @@ def test_blender_imports_the_cache(tmp_path, layout):
     ours = {f["frame"]: f["positions"] for f in read_frames(cache)}
     for f in FRAMES:
         seen = report["frames"][str(f)]
-        assert seen["instances"] == len(ours[f]) == len(drop(f)[2])
-        blender = np.load(out / f"frame_{f}.npy")
+        n = len(drop(f)[2])
+        assert len(ours[f]) == n
+        if geometry == "instancer":
+            assert seen["instances"] == n
+            blender = np.load(out / f"frame_{f}.npy")
+        else:
+            assert seen["instances"] == 0 and seen["geometry"]["Droplets"]["points"] == n
+            blender = np.load(out / f"points_{f}.npy")
         usd = np.stack([blender[:, 0], blender[:, 2], -blender[:, 1]], axis=1)  # Z-up back to the cache's Y-up
         dist, _ = cKDTree(ours[f]).query(usd)
-        assert dist.max() < 1e-6, f"frame {f}: a Blender instance is {dist.max():.3g} m from every cache particle"
+        assert len(usd) == n and dist.max() < 1e-6, f"frame {f}: a Blender point is {dist.max():.3g} m off"
         assert seen["geometry"]["Surface"]["faces"] == len(read_mesh(cache, f)["faces"])
         assert seen["geometry"]["Solids"]["points"] == 17 * 17
     from matplotlib.image import imread

@@ -3,7 +3,8 @@ cache with ``bpy.ops.wm.usd_import``, records what Blender sees at the asked fra
 
     python import_cache.py CACHE.usd OUT_DIR FRAME [FRAME ...]
 
-Writes ``OUT_DIR/frame_<f>.npy`` (the instance positions in Blender's world, metres, Z up), ``OUT_DIR/report.json``
+Writes ``OUT_DIR/frame_<f>.npy`` (the instance positions in Blender's world, metres, Z up; for a
+``UsdGeomPoints`` cache ``OUT_DIR/points_<f>.npy`` holds the point-cloud positions instead), ``OUT_DIR/report.json``
 (instance counts, mesh vertex and face counts, the objects and their types) and ``OUT_DIR/render.png`` (Cycles on
 the CPU at 96x72, the last asked frame). Numpy here is Blender's (1.26), so nothing of dropsph-warp is imported.
 """
@@ -40,7 +41,15 @@ def main(cache: str, out: str, frames: list[int]) -> None:
                 mesh = inst.object.data
                 meshes[inst.object.name] = {"vertices": len(mesh.vertices), "faces": len(mesh.polygons)}
             elif inst.object.type == "POINTCLOUD":
-                meshes[inst.object.name] = {"points": len(inst.object.data.points)}
+                cloud = inst.object.data
+                meshes[inst.object.name] = {"points": len(cloud.points)}
+                if inst.object.name == "Droplets" and len(cloud.points):
+                    # a UsdGeomPoints cache: the points themselves, in world space
+                    co = np.empty(3 * len(cloud.points))
+                    cloud.attributes["position"].data.foreach_get("vector", co)
+                    m = np.array(inst.object.matrix_world)
+                    pts = co.reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
+                    np.save(out_dir / f"points_{f}.npy", pts)
         np.save(out_dir / f"frame_{f}.npy", np.array(positions, dtype=np.float64).reshape(-1, 3))
         report["frames"][str(f)] = {"instances": len(positions), "geometry": meshes}
 
