@@ -264,6 +264,11 @@ def _summary(spec: SceneSpec) -> str:
     )
     o = spec.output
     lines.append(f"output:   {o.frames} frames at {g(o.fps)} fps ({g(o.frames / o.fps)} s) -> {o.path}")
+    what = f"{o.layout} file" if o.layout == "single" else "one file per frame (value clips)"
+    lines.append(
+        f"          {what}, {o.geometry}, primvars {', '.join(o.primvars) or 'none'}"
+        + (f", surface mesh (cell {g(o.mesh_cell)} dx, radius {g(o.mesh_radius)} dx)" if o.mesh else "")
+    )
     return "\n".join(lines)
 
 
