@@ -311,8 +311,12 @@ def plot_cases(result: dict, out_dir: Path, tag: str) -> list[Path]:
             pts = sorted((r["time_s"], max(r["error"], 1e-6), r["level"]) for r in mine if r["config"] == cfg)
             style = "s--" if cfg.startswith("wcsph") else "o-"
             ax.plot([p[0] for p in pts], [p[1] for p in pts], style, label=cfg, ms=5, lw=0.8)
+            if cfg in (BASE.name, WCSPH.name):
+                for t, e, lv in pts:
+                    ax.annotate(f"{lv:g}", (t, e), textcoords="offset points", xytext=(4, 3), fontsize=7)
         front = sorted((p["time_s"], max(p["error"], 1e-6)) for p in a["pareto"])
-        ax.plot([p[0] for p in front], [p[1] for p in front], "k-", lw=2.5, alpha=0.35, label="Pareto front")
+        tf, ef = [p[0] for p in front], [p[1] for p in front]
+        ax.step(tf, ef, "k-", where="post", lw=2.5, alpha=0.35, label="Pareto front")
         if case != "impact":
             ax.axhline(a["goal"], color="g", ls=":", label=f"goal {a['goal']:g}")
         ax.set_xscale("log")
@@ -419,6 +423,35 @@ def run_sweep(
     return result
 
 
+def merge_results(paths: list[Path], out_dir: Path, tag: str, plots: bool = True, log=print) -> dict:
+    """Combine the runs of several frontier JSON files (later files win for the same case, level and config),
+    re-analyse and write frontier_<tag>.json/.md/_<case>.png: a sweep done in parts."""
+    import json
+
+    merged, meta = {}, None
+    for path in paths:
+        data = json.loads(Path(path).read_text())
+        meta = meta or data
+        for r in data["runs"]:
+            r = {k: (math.nan if v is None and k in ("error", "wall_s", "time_s") else v) for k, v in r.items()}
+            merged[(r["case"], r["level"], r["config"])] = r
+    order = {c: i for i, c in enumerate(CASES)}
+    rows = sorted(merged.values(), key=lambda r: (order[r["case"]], r["config"] != BASE.name, r["config"], r["level"]))
+    result = {k: v for k, v in meta.items() if k not in ("runs", "analysis")}
+    result.update(runs=rows, merged_from=[str(p) for p in paths], analysis=analyse(rows))
+    out_dir = Path(out_dir)
+    write_json(out_dir / f"frontier_{tag}.json", _finite(result))
+    from dropsph_warp.io.atomic import atomic_open
+
+    md = summary_markdown(result)
+    with atomic_open(out_dir / f"frontier_{tag}.md", "w") as f:
+        f.write(md + "\n")
+    if plots:
+        plot_cases(result, out_dir, tag)
+    log(md)
+    return result
+
+
 def _finite(obj):
     """JSON without NaN/inf (null instead), recursively."""
     if isinstance(obj, float):
@@ -443,12 +476,16 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", default=None, help=f"output folder (default {RESULTS})")
     ap.add_argument("--tag", default=None, help="file tag (default <device>-<mode>)")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNGs")
+    ap.add_argument("--merge", nargs="+", default=None, metavar="JSON", help="combine earlier result files, no runs")
     return ap
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     mode = "quick" if args.quick else "smoke" if args.smoke else "full"
+    if args.merge:
+        merge_results(args.merge, Path(args.out) if args.out else RESULTS, args.tag or "merged", not args.no_plots)
+        return 0
     result = run_sweep(mode, args.device, args.cases, args.budget, args.out, args.tag, plots=not args.no_plots)
     ok = [r for r in result["runs"] if r.get("status") == "ok"]
     return 0 if ok else 1
