@@ -316,7 +316,8 @@ def plot_cases(result: dict, out_dir: Path, tag: str) -> list[Path]:
                     ax.annotate(f"{lv:g}", (t, e), textcoords="offset points", xytext=(4, 3), fontsize=7)
         front = sorted((p["time_s"], max(p["error"], 1e-6)) for p in a["pareto"])
         tf, ef = [p[0] for p in front], [p[1] for p in front]
-        ax.step(tf, ef, "k-", where="post", lw=2.5, alpha=0.35, label="Pareto front")
+        ax.step(tf, ef, "k-", where="post", lw=2.5, alpha=0.35)
+        ax.plot(tf, ef, "o", ms=11, mfc="none", mec="k", alpha=0.6, label="Pareto front")
         if case != "impact":
             ax.axhline(a["goal"], color="g", ls=":", label=f"goal {a['goal']:g}")
         ax.set_xscale("log")
