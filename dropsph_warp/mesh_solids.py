@@ -57,11 +57,14 @@ class MeshError(ValueError):
 @dataclass(frozen=True)
 class MeshGeometry:
     """A triangle mesh in the scene's world frame [m]: vertices (V,3) float64, faces (F,3) int64,
-    ``closed`` when every edge is shared by exactly two faces (then oriented outwards)."""
+    ``closed`` when every edge is shared by exactly two faces (then oriented outwards), and the unit
+    normals at each face's corners (F,3,3), smoothed over neighbouring faces within the crease angle
+    (None: the flat face normals)."""
 
     vertices: np.ndarray
     faces: np.ndarray
     closed: bool
+    corner_normals: np.ndarray | None = None
 
 
 def rotation_matrix(rotate_deg) -> np.ndarray:
@@ -216,7 +219,45 @@ def mesh_geometry(solid) -> MeshGeometry:
     closed = _is_closed(f)
     if closed and _signed_volume(v, f) < 0:
         f = f[:, ::-1]  # inside-out: a closed surface has one inside, so orient it outwards
-    return MeshGeometry(v, np.ascontiguousarray(f), closed)
+    f = np.ascontiguousarray(f)
+    crease = solid.crease_angle
+    return MeshGeometry(v, f, closed, _corner_normals(v, f, crease) if crease > 0 else None)
+
+
+def _corner_normals(v: np.ndarray, f: np.ndarray, crease_deg: float) -> np.ndarray:
+    """Unit normals (F,3,3) at the face corners: the area-weighted mean of the normals of the faces around
+    that vertex that differ from the face's own by at most ``crease_deg`` (so a box keeps sharp edges and
+    a tessellated curve gets one normal per vertex)."""
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # |fn| = twice the area
+    unit = fn / np.linalg.norm(fn, axis=1, keepdims=True)
+    corner_v = f.reshape(-1)
+    corner_f = np.repeat(np.arange(len(f)), 3)
+    order = np.argsort(corner_v, kind="stable")
+    cv, cf = corner_v[order], corner_f[order]
+    starts = np.flatnonzero(np.r_[True, cv[1:] != cv[:-1]])
+    counts = np.diff(np.r_[starts, len(cv)])
+    group = np.repeat(np.arange(len(starts)), counts)
+    k = counts[group]  # every sorted corner pairs with each corner of its vertex
+    i = np.repeat(np.arange(len(cv)), k)
+    j = starts[group[i]] + np.arange(len(i)) - np.repeat(np.cumsum(k) - k, k)
+    a, b = cf[i], cf[j]
+    near = np.einsum("ij,ij->i", unit[a], unit[b]) >= math.cos(math.radians(crease_deg)) - 1e-12
+    acc = np.zeros((len(cv), 3))
+    np.add.at(acc, i[near], fn[b[near]])
+    out = np.empty_like(acc)
+    out[order] = acc / np.linalg.norm(acc, axis=1, keepdims=True)
+    return out.reshape(-1, 3, 3)
+
+
+def _barycentric(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Barycentric weights (N,3) of points ``p`` (on their triangles) for the corners a, b, c."""
+    v0, v1, v2 = b - a, c - a, p - a
+    d00, d01, d11 = (np.einsum("ij,ij->i", x, y) for x, y in ((v0, v0), (v0, v1), (v1, v1)))
+    d20, d21 = np.einsum("ij,ij->i", v2, v0), np.einsum("ij,ij->i", v2, v1)
+    den = d00 * d11 - d01 * d01
+    wb = (d11 * d20 - d01 * d21) / den
+    wc = (d00 * d21 - d01 * d20) / den
+    return np.stack([1.0 - wb - wc, wb, wc], axis=1)
 
 
 # ------------------------------------------------------------------------------------------- numpy distance (parser)
@@ -310,12 +351,18 @@ class MeshQuery:
         if hit.size:
             p = np.asarray(points, dtype=np.float64)[hit]
             a, b, c = (geo.vertices[geo.faces[face[hit], k]] for k in range(3))
-            d = p - _closest_on_triangles(p, a, b, c)
+            cp = _closest_on_triangles(p, a, b, c)
+            d = p - cp
             fn = np.cross(b - a, c - a)
             fn /= np.linalg.norm(fn, axis=1, keepdims=True)
             sd[hit] = np.sign(sd[hit]) * np.linalg.norm(d, axis=1)
-            nrm[hit] = fn
             lat[hit] = np.linalg.norm(d - np.einsum("ij,ij->i", d, fn)[:, None] * fn, axis=1)
+            if geo.corner_normals is None:
+                nrm[hit] = fn
+            else:  # the smoothed normal at the closest point (the sign and the rim test keep the face's)
+                w = _barycentric(cp, a, b, c)
+                sm = np.einsum("ij,ijk->ik", w, geo.corner_normals[face[hit]])
+                nrm[hit] = sm / np.linalg.norm(sm, axis=1, keepdims=True)
         return sd, nrm, lat
 
 

@@ -311,6 +311,13 @@ _SOLID_SHAPES = {
         "thickness": _Field(
             _Num("a positive number of metres (depth of an open mesh's solid behind its faces)", gt=0.0)
         ),
+        "crease_angle": _Field(
+            _Num(
+                "a number of degrees in [0, 180] (normals are smoothed across gentler edges; 0 = flat)",
+                ge=0.0,
+                le=180.0,
+            )
+        ),
     },
 }
 

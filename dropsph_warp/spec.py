@@ -50,7 +50,9 @@ class SolidSpec:
     read from ``file``, an OBJ / PLY file or a USD stage with the Mesh ``prim``; placed by
     x = translate [m] + R(rotate [deg about x, then y, then z]) scale x_file; sampled by
     :mod:`dropsph_warp.mesh_solids`; an open mesh is a sheet ``thickness`` [m] deep behind its face
-    normals, 0 = the full boundary layer depth). ``file`` is stored resolved (relative to the scene file).
+    normals, 0 = the full boundary layer depth; wall normals are smoothed across edges whose faces differ
+    by at most ``crease_angle`` [deg], 0 = flat face normals). ``file`` is stored resolved (relative to
+    the scene file).
     contact_angle: equilibrium contact angle theta_eq [deg] of the liquid on this solid (used by wetting).
     adhesion: Akinci 2013 adhesion coefficient beta [-]; 0 disables adhesion to this solid.
     """
@@ -69,6 +71,7 @@ class SolidSpec:
     rotate: Vec3 = (0.0, 0.0, 0.0)
     scale: float = 1.0
     thickness: float = 0.0
+    crease_angle: float = 30.0
 
 
 @dataclass(frozen=True)

@@ -324,8 +324,15 @@ def test_curved_closed_mesh_follows_the_analytic_ball(tmp_path):
     assert np.all(r < radius + 1e-12) and np.all(r >= radius - 3 * DX - sag)
     # depth = distance to the faceted surface: the analytic R - r within the chords' sagitta
     assert np.abs(b.depths - (radius - r)).max() < sag + 1e-9
+    # wall normals: smoothed over the faces around each vertex (crease_angle 30 deg by default) they follow
+    # the sphere's radial direction closely; flat face normals (crease_angle = 0) are off by up to a facet angle
     radial = (b.positions - centre) / r[:, None]
-    assert np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", b.normals, radial), -1, 1))).max() < 6.0
+    off = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", b.normals, radial), -1, 1)))
+    flat = _samples(_scene(tmp_path, 'shape = "mesh"\nfile = "ball.obj"\ncrease_angle = 0.0\n'))
+    assert np.array_equal(flat.positions, b.positions)
+    off_flat = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", flat.normals, radial), -1, 1)))
+    print(f"normal error: smoothed {off.max():.2f} deg, flat {off_flat.max():.2f} deg")
+    assert off.max() < 0.5 * off_flat.max() and off_flat.max() < 6.0 and np.mean(off) < 0.25 * np.mean(off_flat)
     # the same lattice points as the analytic ball shell R - 3 dx <= r < R, but for those within the sagitta
     lattice = np.stack(np.meshgrid(*[(np.arange(-8, 8) + 0.5) * DX] * 3, indexing="ij"), -1).reshape(-1, 3)
     rr = np.linalg.norm(lattice - centre, axis=1)
