@@ -1,8 +1,9 @@
 """Step guard: reject a step whose result is unusable and retry it from the untouched input at a smaller dt.
 
-A step is rejected when its PPE did not converge, when its output holds non-finite positions or
-velocities, or when the output velocity jumps: max |u_out| dt > ``MAX_STEP_DISPLACEMENT`` dx (a particle
-would cross more than one spacing in the step, 4x the default CFL number of 0.25). A rejected step is
+A step is rejected when its PPE did not converge, when its output holds non-finite positions,
+velocities (|u| beyond float32 included), densities or pressures, or when the output velocity jumps:
+max |u_out| dt > ``MAX_STEP_DISPLACEMENT`` dx (a particle would cross more than one spacing in the step,
+4x the default CFL number of 0.25). A rejected step is
 retried from the same input state (the solver only reads ``state_in``; its lagged arrays, see
 :meth:`~dropsph_warp.solver.Solver.persistent_arrays`, are restored) with dt times ``BACKOFF``, at most
 ``numerics.step_retries`` times. The controller keeps the reduced scale for the next steps and lets it
@@ -91,7 +92,12 @@ class StepGuard:
         wp.launch(
             gk.compute_state_check,
             dim=n,
-            inputs=[state_out.particle_x, state_out.particle_v],
+            inputs=[
+                state_out.particle_x,
+                state_out.particle_v,
+                state_out.particle_density,
+                state_out.particle_pressure,
+            ],
             outputs=[self._max_speed, self._nonfinite],
             device=self.model.device,
         )
@@ -121,14 +127,28 @@ class StepGuard:
         self.counters = GuardCounters(dict(d["rejected"]), dict(d["accepted_failing"]))
 
 
+def nonfinite_mask(x: np.ndarray, v: np.ndarray, *scalars: np.ndarray) -> np.ndarray:
+    """Particles whose position, |v| (float32, as the kernels compute it) or any of ``scalars`` is not finite."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        ok = np.isfinite(x).all(axis=1) & np.isfinite(np.linalg.norm(v.astype(np.float32), axis=1))
+    for a in scalars:
+        ok &= np.isfinite(a)
+    return ~ok
+
+
 def nonfinite_message(state, model) -> str:
-    """Name the fluid particles whose position or velocity is non-finite (first ten ids)."""
+    """Name the fluid particles whose position, velocity, density or pressure is non-finite (first ten ids)."""
     n = model.fluid_count
-    x = state.particle_x.numpy()[:n]
-    v = state.particle_v.numpy()[:n]
-    bad = np.nonzero(~(np.isfinite(x).all(axis=1) & np.isfinite(v).all(axis=1)))[0]
+    bad = np.nonzero(
+        nonfinite_mask(
+            state.particle_x.numpy()[:n],
+            state.particle_v.numpy()[:n],
+            state.particle_density.numpy()[:n],
+            state.particle_pressure.numpy()[:n],
+        )
+    )[0]
     ids = model.particle_ids[bad[:10]].tolist()
-    return f"non-finite position or velocity in {len(bad)} particle(s) after the step; first ids {ids}"
+    return f"non-finite position, velocity or pressure in {len(bad)} particle(s) after the step; first ids {ids}"
 
 
 # -- overlaps at the start ------------------------------------------------------------------------------

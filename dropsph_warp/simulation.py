@@ -13,7 +13,7 @@ import numpy as np
 import warp as wp
 
 from .errors import InputError
-from .guards import BACKOFF, StepGuard, find_initial_overlaps, nonfinite_message
+from .guards import BACKOFF, StepGuard, find_initial_overlaps, nonfinite_mask, nonfinite_message
 from .model import Model, build_model, make_params
 from .resources import check_memory
 from .solver import SimulationError, Solver, StepInfo
@@ -212,13 +212,22 @@ class Simulation:
         return report.count
 
     def remove_escaped(self) -> int:
-        """Remove fluid particles outside the domain (counted in ``removed_count``). Returns how many."""
+        """Remove fluid particles outside the domain (counted in ``removed_count``). Returns how many.
+
+        A non-finite position or velocity is not a particle that left: it raises SimulationError naming them."""
         x = self.positions()
         lo = np.asarray(self.spec.domain.lower, dtype=np.float32)
         hi = np.asarray(self.spec.domain.upper, dtype=np.float32)
         dims = self.spec.dimension
+        bad = nonfinite_mask(x, self.velocities())
+        if bad.any():
+            # never "remove" a broken particle as if it had left the domain: that would hide a NaN
+            ids = self.model.particle_ids[np.nonzero(bad)[0][:10]].tolist()
+            raise SimulationError(
+                f"step {self.steps} at t = {self.time:.6g} s: non-finite position or velocity in "
+                f"{int(bad.sum())} particle(s); first ids {ids}"
+            )
         inside = np.all((x[:, :dims] >= lo[:dims]) & (x[:, :dims] <= hi[:dims]), axis=1)
-        inside &= np.isfinite(x).all(axis=1)
         removed = int((~inside).sum())
         if removed:
             self._keep_fluid(inside)

@@ -548,13 +548,13 @@ class Solver:
         acceleration is (a neighbour's bad value spreads into every acceleration within a support)."""
         n = self.model.fluid_count
         x = state.particle_x.numpy()[:n]
-        v = state.particle_v.numpy()
-        own = np.nonzero(~(np.isfinite(x).all(axis=1) & np.isfinite(v).all(axis=1)))[0]
-        what = "position or velocity"
-        if len(own) == 0:
-            # |a| as the kernel computes it (float32): finite components can overflow the length
-            with np.errstate(over="ignore", invalid="ignore"):
+        v = state.particle_v.numpy()[:n]
+        # |v| and |a| as the kernel computes them (float32): finite components can overflow the length
+        with np.errstate(over="ignore", invalid="ignore"):
+            own = np.nonzero(~(np.isfinite(x).all(axis=1) & np.isfinite(np.linalg.norm(v, axis=1))))[0]
+            what = "position or velocity"
+            if len(own) == 0:
                 own = np.nonzero(~np.isfinite(np.linalg.norm(self.acc.numpy()[:n], axis=1)))[0]
-            what = "acceleration"
+                what = "acceleration"
         ids = self.model.particle_ids[own[:10]].tolist()
         return f"non-finite {what} in {len(own)} particle(s); first ids {ids}"

@@ -145,7 +145,7 @@ def test_non_finite_step_output_stops_after_the_retries_and_keeps_the_input():
     x_before = sim.positions()
     with pytest.raises(
         dw.SimulationError,
-        match=r"step 2 at t = .* s: non-finite position or velocity in \d+ particle\(s\) after the step; "
+        match=r"step 2 at t = .* s: non-finite position, velocity or pressure in \d+ particle\(s\) after the step; "
         r"first ids \[0, 1, 2, .*\] \(also after 2 retries down to dt = 2.500e\+29 s\)",
     ):
         sim.step(dt=1e30)
@@ -230,3 +230,14 @@ def test_overlapping_drop_and_wall_are_resolved_before_the_first_step():
     assert sim.positions()[:, 1].min() > 0.0  # nothing starts inside the plate
     sim.step()
     assert np.isfinite(sim.positions()).all()
+
+
+def test_a_non_finite_particle_is_not_removed_as_if_it_had_left_the_domain():
+    sim = _guarded(retries=0)
+    sim.step()
+    x = sim._state.particle_x.numpy()
+    x[5] = np.nan  # behind the API's back
+    sim._state.particle_x.assign(x)
+    with pytest.raises(dw.SimulationError, match=r"step 1 at t = .*: non-finite position or velocity in 1 particle"):
+        sim.remove_escaped()
+    assert sim.removed_count == 0

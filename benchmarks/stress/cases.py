@@ -13,7 +13,8 @@ case (see :func:`run_case`):
   liquid that vanished any other way; ``density_error``: max |mean rho/rho0 - 1| of the deep bulk (no
   free-surface particle within h; None while there are fewer than MIN_BULK such particles): the compression
   that a count cannot see;
-- ``energy_growth``: the largest rise of E above its running minimum, max_t (E(t) - min_{s<=t} E(s)) / E(0),
+- ``energy_growth``: the largest rise of E above its running minimum, max_t (E(t) - min_{s<=t} E(s)) / E(1),
+  from step 1 on (the state before the first step has no free-surface flags, so no surface energy yet),
   with E = kinetic + gravitational potential (heights above the plate, so the work of gravity is in it) +
   sigma x liquid-gas area (metrics ``surface_area_estimate``, from the free-surface particles, as
   ``surface_energy_area``):
@@ -249,7 +250,7 @@ def run_case(
         converged += info.ppe_converged
         iters += info.ppe_iterations
         iters_max = max(iters_max, info.ppe_iterations)
-        if sim.steps % every == 0 or sim.steps == n_steps:
+        if sim.steps % every == 0 or sim.steps in (1, n_steps):
             sim.remove_escaped()
             s = _sample(sim)
             nan += s["nan"]
@@ -263,7 +264,9 @@ def run_case(
                 outcome, reason = "budget", f"wall-time budget {budget:.0f} s used up"
                 break
     wall = time.perf_counter() - t0
-    e, vol = np.asarray(series["energy"]), np.asarray(series["volume"])
+    vol = np.asarray(series["volume"])
+    # energy from step 1 on: the free-surface flags, hence the surface energy, exist only after one step
+    e = np.asarray(series["energy"][1:] or series["energy"])
     taken = max(sim.steps, 1)
     counters = sim.guard.counters if sim.guard is not None else None
     return CaseResult(

@@ -3,7 +3,7 @@
     python -m benchmarks.stress.run_stress [--device cpu|cuda] [--dims 2 3] [--steps 400] [--full]
                                            [--time-budget S] [--long-budget S] [--tag NAME]
 
-Writes benchmarks/results/stress_<tag>.json and stress_<tag>.png (energy E(t)/E(0) per case and group).
+Writes benchmarks/results/stress_<tag>.json and stress_<tag>.png (energy E(t)/E(step 1) per case and group).
 ``--full`` adds the 20 000-step runs (2D). The CPU subset of the README:
 ``python -m benchmarks.stress.run_stress --device cpu --dims 2 --steps 400 --tag cpu``. The full grid on a GPU
 runs the two 20k-step cases in processes of their own beside the grid (the GPU is launch-bound at this size, so
@@ -96,12 +96,14 @@ def plot(results, path) -> None:
         for r in results:
             if r.dimension == dim and r.group == group:
                 s = r.series
-                e0 = s["energy"][0] or 1.0
+                k = 1 if len(s["energy"]) > 1 else 0  # from step 1 on (surface energy needs the flags)
+                e0 = s["energy"][k] or 1.0
                 style = "-" if r.outcome == "finished" else ":"
-                ax.plot(s["step"], [e / e0 for e in s["energy"]], style, label=f"{r.name} ({r.outcome})")
+                energy = [e / e0 for e in s["energy"][k:]]
+                ax.plot(s["step"][k:], energy, style, label=f"{r.name} ({r.outcome})")
         ax.set_title(f"{group} ({dim}D)")
         ax.set_xlabel("step")
-        ax.set_ylabel("E / E(0)")
+        ax.set_ylabel("E / E(step 1)")
         ax.set_ylim(0.0, 1.3)
         ax.axhline(1.0, color="k", lw=0.5)
         ax.legend(fontsize=7)
