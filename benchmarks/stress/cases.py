@@ -242,16 +242,19 @@ def run_case(
     converged = iters = iters_max = 0
     t0 = time.perf_counter()
     while sim.steps < n_steps:
+        sample = False
         try:
             info = sim.step(dt=forced)
+            converged += info.ppe_converged
+            iters += info.ppe_iterations
+            iters_max = max(iters_max, info.ppe_iterations)
+            sample = sim.steps % every == 0 or sim.steps in (1, n_steps)
+            if sample:
+                sim.remove_escaped()  # a non-finite particle stops the run here too
         except SimulationError as exc:
             outcome, reason = "stopped", str(exc)
             break
-        converged += info.ppe_converged
-        iters += info.ppe_iterations
-        iters_max = max(iters_max, info.ppe_iterations)
-        if sim.steps % every == 0 or sim.steps in (1, n_steps):
-            sim.remove_escaped()
+        if sample:
             s = _sample(sim)
             nan += s["nan"]
             if s["density_error"] is not None:
