@@ -242,6 +242,55 @@ class ConjugateGradientSolver:
             wp.launch(pk.solve_cg_direction, dim=n, inputs=[ws.z, beta], outputs=[ws.d], device=self.device)
         return SolveResult(it, rel, rel <= self.tolerance)
 
+    def solve_captured(self, op: PressureOperator, rhs, diag, pressure, scalars, flags) -> SolveResult:
+        """The same iteration with no host read (graph-capturable): the loop in ``wp.capture_while``, the
+        inner products into device arrays and alpha, beta and the stopping test computed there in float64
+        from the same float32 products as the host loop (so the same iterates).  Iterations, the residual
+        and unconverged solves go to ``flags`` / ``scalars`` (kernels/step.py)."""
+        from .kernels import step as stk
+
+        n = op.n
+        ws = self.ws
+        ws.ensure(n, ("r", "z", "d", "ad"))
+        d = self.device
+        if getattr(self, "_ctrl", None) is None:
+            self._red = wp.zeros(5, dtype=float, device=d)
+            self._ctrl = wp.zeros(4, dtype=wp.int32, device=d)
+            self._cg = wp.zeros(4, dtype=wp.float64, device=d)
+            self._rel = wp.zeros(1, dtype=wp.float64, device=d)
+        red, ctrl, cg, rel = self._red, self._ctrl, self._cg, self._rel
+        tol, max_it = float(self.tolerance), int(self.max_iterations)
+        inner = wp.utils.array_inner
+
+        def body():
+            op.apply(ws.d, ws.ad)
+            inner(ws.d, ws.ad, out=red[3:4])
+            wp.launch(stk.cg_alpha, dim=1, inputs=[red, ctrl, cg], device=d)
+            step_inputs = [cg, ctrl, ws.d, ws.ad]
+            wp.launch(pk.solve_cg_step_device, dim=n, inputs=step_inputs, outputs=[pressure, ws.r], device=d)
+            inner(ws.r, ws.r, out=red[1:2])
+            wp.launch(stk.cg_check, dim=1, inputs=[red, tol, max_it], outputs=[ctrl, rel], device=d)
+            wp.capture_if(ctrl[0:1], new_direction)
+
+        def new_direction():
+            wp.launch(pk.solve_cg_precondition, dim=n, inputs=[ws.r, diag], outputs=[ws.z], device=d)
+            inner(ws.r, ws.z, out=red[4:5])
+            wp.launch(stk.cg_beta, dim=1, inputs=[red, cg], device=d)
+            wp.launch(pk.solve_cg_direction_device, dim=n, inputs=[ws.z, cg], outputs=[ws.d], device=d)
+
+        inner(rhs, rhs, out=red[0:1])
+        op.apply(pressure, ws.ad)
+        wp.launch(pk.solve_residual, dim=n, inputs=[rhs, ws.ad], outputs=[ws.r], device=d)
+        inner(ws.r, ws.r, out=red[1:2])
+        wp.launch(pk.solve_cg_precondition, dim=n, inputs=[ws.r, diag], outputs=[ws.z], device=d)
+        wp.copy(ws.d, ws.z)
+        inner(ws.r, ws.z, out=red[2:3])
+        wp.launch(stk.cg_start, dim=1, inputs=[red, tol, max_it], outputs=[ctrl, cg, rel], device=d)
+        wp.launch(stk.zero_if_flagged, dim=n, inputs=[ctrl, pressure], device=d)
+        wp.capture_while(ctrl[0:1], body)
+        wp.launch(stk.jacobi_finish, dim=1, inputs=[ctrl, rel, tol], outputs=[scalars, flags], device=d)
+        return SolveResult(0, math.nan, True)
+
 
 def make_pressure_solver(numerics, device: str, fixed_iterations: int | None = None):
     """The solver a scene names in ``numerics.pressure_solver``; ``fixed_iterations`` (Jacobi only) runs that

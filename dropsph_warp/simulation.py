@@ -50,9 +50,9 @@ class Simulation:
         fixed_ppe_iterations: int | None = None,
         row_kernels: bool | None = None,
     ):
-        """graph: on CUDA, advance frames as one CUDA graph each (needs the Jacobi PPE with
-        ``fixed_ppe_iterations``; see :meth:`Solver.run_frame`): ``advance``'s callback is then called once
-        per frame with the frame's StepInfo, and ``step()`` stays the host-driven step.
+        """graph: advance frames as one CUDA graph each (:meth:`Solver.run_frame`; needs
+        ``numerics.step_retries = 0``): ``advance``'s callback is then called once per frame with the
+        frame's StepInfo, and ``step()`` stays the host-driven step.
         fixed_ppe_iterations, row_kernels: see :class:`~dropsph_warp.solver.Solver`."""
         wp.init()
         self.spec = spec

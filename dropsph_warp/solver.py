@@ -14,10 +14,12 @@ Per step, on the device:
 Two ways to run it.  :meth:`Solver.step` launches the passes one by one and reads dt, the NaN guard
 and the PPE residual back on the host (CPU, and CUDA by default).  On CUDA, :meth:`Solver.run_frame`
 replays the same passes as one CUDA graph per frame (the step loop in ``wp.capture_while``): dt, the
-clock and the error checks stay on the device and the host synchronises once per frame.  The graph path
-needs the Jacobi PPE (its convergence loop runs in ``wp.capture_while`` too, or a fixed number of sweeps
-with ``fixed_ppe_iterations``) and reproduces the host path bit for bit (tests/test_speed_parity.py,
-benchmarks/bench_gpu_speed.py).  Warp's API capture runs the same graphs on the CPU device.
+clock and the error checks stay on the device and the host synchronises once per frame.  The PPE's
+convergence loop runs there too (``wp.capture_while``: CG with its inner products, alpha and beta in
+device arrays; Jacobi with the residual checked in ``wp.capture_if``), or Jacobi runs a fixed number of
+sweeps (``fixed_ppe_iterations``).  The graph path reproduces the host path bit for bit
+(tests/test_speed_parity.py, benchmarks/bench_gpu_speed.py).  Warp's API capture runs the same graphs on
+the CPU device.
 """
 
 from __future__ import annotations
@@ -382,8 +384,6 @@ class Solver:
     def graph_supported(self) -> str | None:
         """None if :meth:`run_frame` can run this scene, else why not (CUDA graphs on the GPU; Warp's API
         capture replays the same launches on the CPU device)."""
-        if self.pressure_solver.name != "jacobi":
-            return "the graph path needs numerics.pressure_solver = 'jacobi' (CG reads its dot products on the host)"
         return None
 
     def _step_body(self, a: State, b: State, limits) -> None:

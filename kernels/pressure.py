@@ -519,6 +519,37 @@ def solve_cg_step(
 
 
 @wp.kernel
+def solve_cg_step_device(
+    cg: wp.array(dtype=wp.float64),
+    ctrl: wp.array(dtype=wp.int32),
+    direction: wp.array(dtype=float),
+    operator_direction: wp.array(dtype=float),
+    # outputs
+    pressure: wp.array(dtype=float),
+    residual: wp.array(dtype=float),
+):
+    # solve_cg_step with alpha (cg[0], rounded to float32 as a kernel argument would be) from the device
+    if ctrl[3] != 0:
+        return
+    i = wp.tid()
+    alpha = float(cg[0])
+    pressure[i] = pressure[i] + alpha * direction[i]
+    residual[i] = residual[i] - alpha * operator_direction[i]
+
+
+@wp.kernel
+def solve_cg_direction_device(
+    z: wp.array(dtype=float),
+    cg: wp.array(dtype=wp.float64),
+    # outputs
+    direction: wp.array(dtype=float),
+):
+    i = wp.tid()
+    beta = float(cg[1])
+    direction[i] = z[i] + beta * direction[i]
+
+
+@wp.kernel
 def solve_cg_direction(
     z: wp.array(dtype=float),
     beta: float,

@@ -275,3 +275,71 @@ def jacobi_finish(
     scalars[PPE_RESIDUAL] = wp.max(scalars[PPE_RESIDUAL], rel[0])
     if rel[0] > tolerance:
         flags[PPE_UNCONVERGED] = flags[PPE_UNCONVERGED] + 1
+
+
+# -- CG with its loop on the device: ctrl [loop condition, iterations, rhs is zero, broke down (d.Ad <= 0)];
+# red (float32 inner products) [b.b, r.r, r.z, d.Ad, r.z new]; cg (float64) [alpha, beta, r.z, rel]
+@wp.kernel
+def cg_start(
+    red: wp.array(dtype=float),
+    tolerance: wp.float64,
+    max_iterations: int,
+    # outputs
+    ctrl: wp.array(dtype=wp.int32),
+    cg: wp.array(dtype=wp.float64),
+    rel: wp.array(dtype=wp.float64),
+):
+    zero = wp.float64(0.0)
+    b_norm = wp.sqrt(wp.max(wp.float64(red[0]), zero))
+    ctrl[1] = 0
+    ctrl[3] = 0
+    cg[2] = wp.float64(red[2])
+    if b_norm == zero:
+        ctrl[0] = 0
+        ctrl[2] = 1
+        rel[0] = zero
+        return
+    ctrl[2] = 0
+    rel[0] = wp.sqrt(wp.max(wp.float64(red[1]), zero)) / b_norm
+    if rel[0] > tolerance and max_iterations > 0:
+        ctrl[0] = 1
+    else:
+        ctrl[0] = 0
+
+
+@wp.kernel
+def cg_alpha(red: wp.array(dtype=float), ctrl: wp.array(dtype=wp.int32), cg: wp.array(dtype=wp.float64)):
+    d_ad = wp.float64(red[3])
+    if not (d_ad > wp.float64(0.0)):
+        ctrl[3] = 1  # breakdown: stop with the last iterate (as the host loop's break)
+        ctrl[0] = 0
+        return
+    cg[0] = cg[2] / d_ad
+
+
+@wp.kernel
+def cg_check(
+    red: wp.array(dtype=float),
+    tolerance: wp.float64,
+    max_iterations: int,
+    # outputs
+    ctrl: wp.array(dtype=wp.int32),
+    rel: wp.array(dtype=wp.float64),
+):
+    if ctrl[3] != 0:
+        return
+    ctrl[1] = ctrl[1] + 1
+    zero = wp.float64(0.0)
+    b_norm = wp.sqrt(wp.max(wp.float64(red[0]), zero))
+    rel[0] = wp.sqrt(wp.max(wp.float64(red[1]), zero)) / b_norm
+    if rel[0] > tolerance and ctrl[1] < max_iterations:
+        ctrl[0] = 1
+    else:
+        ctrl[0] = 0
+
+
+@wp.kernel
+def cg_beta(red: wp.array(dtype=float), cg: wp.array(dtype=wp.float64)):
+    rz_new = wp.float64(red[4])
+    cg[1] = rz_new / cg[2]
+    cg[2] = rz_new

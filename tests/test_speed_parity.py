@@ -66,6 +66,13 @@ def test_graph_convergence_loop_equals_host_loop():
     assert graph.last_step.ppe_iterations > 0 and math.isfinite(graph.last_step.ppe_residual)
 
 
+def test_graph_cg_loop_equals_host_cg():
+    """CG with its loop, inner products, alpha and beta on the device takes the host loop's iterates."""
+    eager, graph = _pair(['numerics.pressure_solver="cg"', "numerics.pressure_tolerance=1e-4"], fixed=None)
+    _assert_same_frames(eager, graph)
+    assert graph.last_step.ppe_iterations > 0 and graph.last_step.ppe_residual <= 1e-4
+
+
 def _assert_same_frames(eager, graph):
     for _ in range(2):
         eager.advance_frame()
