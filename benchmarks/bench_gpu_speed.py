@@ -296,12 +296,12 @@ def _term_savings(n_target, device, folder: Path) -> list[dict]:
     return out
 
 
-def _parity_new(device, folder: Path, dump: Path) -> dict:
+def _parity_new(device, folder: Path, dump: Path, n_target: float = 1e4) -> dict:
     """Graph replays vs eager steps of the new engine from the same start (adaptive dt)."""
     from dropsph_warp import Simulation
     from dropsph_warp.scene_parser import parse_scene
 
-    spec = parse_scene(_scene_file(1e4, folder))
+    spec = parse_scene(_scene_file(n_target, folder))
     eager = Simulation(spec, device, fixed_ppe_iterations=PPE_SWEEPS)
     graph = Simulation(spec, device, fixed_ppe_iterations=PPE_SWEEPS)
     threads = Simulation(spec, device, fixed_ppe_iterations=PPE_SWEEPS, row_kernels=False)
@@ -332,11 +332,22 @@ def _parity_new(device, folder: Path, dump: Path) -> dict:
         _sync(device)
         frames[use_graph] = (sim, time.perf_counter() - t0, sim.steps - steps0)
     (fe, te, se), (fg, tg, sg) = frames[False], frames[True]
+    # the same with CG to a tolerance (its loop, inner products and alpha/beta on the device)
+    cg_overrides = ['numerics.pressure_solver="cg"', "numerics.pressure_tolerance=1e-4"]
+    cg_spec = parse_scene(_scene_file(n_target, folder), cg_overrides)
+    cg = [Simulation(cg_spec, device, graph=g) for g in (False, True)]
+    for sim in cg:
+        sim.advance_frame()
+    _sync(device)
     return {
         "engine": "parity_new",
         "frame_steps": fe.steps,
         "frame_graph_mode": fg.solver.graph_mode,
         "frame_graph_vs_eager_bitwise": bool(np.array_equal(fe.positions(), fg.positions()) and fe.steps == fg.steps),
+        "frame_cg_graph_vs_eager_bitwise": bool(
+            np.array_equal(cg[0].positions(), cg[1].positions()) and cg[0].steps == cg[1].steps
+        ),
+        "frame_cg_graph_mode": cg[1].solver.graph_mode,
         "frame_eager_steps_per_s": se / te,
         "frame_graph_steps_per_s": sg / tg,
         "steps": PARITY_STEPS,

@@ -51,24 +51,31 @@ def test_graph_frames_equal_eager_steps(case):
     _assert_same_frames(eager, graph)
 
 
-@pytest.mark.parametrize("mode", ["step", "eager"])
-def test_graph_fallbacks_equal_eager_steps(mode):
-    """Where a frame cannot be one graph: a graph per step with a host check, or host-driven steps."""
+@pytest.mark.parametrize("mode", ["loop", "step", "eager"])
+def test_graph_modes_equal_eager_steps(mode):
+    """The frame as one graph (the step loop in capture_while; CUDA's default), a graph per step with a host
+    check (the default where the device has no conditional graph nodes, this CPU included), host-driven steps
+    (the last resort)."""
     eager, graph = _pair([])
     graph.solver.graph_mode = mode
     _assert_same_frames(eager, graph)
 
 
-def test_graph_convergence_loop_equals_host_loop():
+@pytest.mark.parametrize("mode", ["loop", "step"])
+def test_graph_convergence_loop_equals_host_loop(mode):
     """The Jacobi PPE to a tolerance: the device's capture_while/capture_if loop stops where the host's does."""
     eager, graph = _pair(["numerics.pressure_tolerance=1e-3", "numerics.pressure_max_iterations=45"], fixed=None)
+    graph.solver.graph_mode = mode
     _assert_same_frames(eager, graph)
     assert graph.last_step.ppe_iterations > 0 and math.isfinite(graph.last_step.ppe_residual)
 
 
-def test_graph_cg_loop_equals_host_cg():
-    """CG with its loop, inner products, alpha and beta on the device takes the host loop's iterates."""
+@pytest.mark.parametrize("mode", ["loop", "step"])
+def test_graph_cg_loop_equals_host_cg(mode):
+    """CG with its loop, inner products, alpha and beta on the device takes the host loop's iterates (also
+    nested in the frame's step loop)."""
     eager, graph = _pair(['numerics.pressure_solver="cg"', "numerics.pressure_tolerance=1e-4"], fixed=None)
+    graph.solver.graph_mode = mode
     _assert_same_frames(eager, graph)
     assert graph.last_step.ppe_iterations > 0 and graph.last_step.ppe_residual <= 1e-4
 
