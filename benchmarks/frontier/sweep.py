@@ -65,18 +65,20 @@ PLANS = {
         "hydrostatic": (2, [20, 40, 80]),
         "laplace": (3, [8, 12, 16]),
         "oscillation": (2, [8, 16, 24]),
-        "sessile": (2, [10, 20, 30]),
+        "sessile": (2, [10, 15, 20]),
         "impact": (3, [8, 12, 16]),
     },
 }
-# variants run cheapest case first, so a budget cut loses the dearest ones
-VARIANT_ORDER = ["hydrostatic", "impact", "laplace", "sessile", "oscillation"]
+# run order of the cases, for the levels and again for the variants: a budget cut loses the last ones (the
+# impact carries the ISPH-vs-WCSPH target; the sessile case waits for the wetting fix)
+PRIORITY = ["hydrostatic", "impact", "laplace", "oscillation", "sessile"]
 
 
 def plan_runs(mode: str, cases: list[str]) -> list[tuple[str, int, float, Config]]:
     """(case, dimension, level, config) in execution order."""
     plan = PLANS[mode]
     runs = []
+    cases = [c for c in PRIORITY if c in cases]
     for case in cases:
         dim, levels = plan[case]
         for level in levels:
@@ -86,7 +88,7 @@ def plan_runs(mode: str, cases: list[str]) -> list[tuple[str, int, float, Config
                 break
     if mode == "smoke":
         return [r for r in runs if r[3] is BASE or r[0] == "hydrostatic"]
-    for case in [c for c in VARIANT_ORDER if c in cases]:
+    for case in cases:
         dim, levels = plan[case]
         middle = levels[len(levels) // 2]
         runs += [(case, dim, middle, v) for v in VARIANTS]
@@ -127,7 +129,7 @@ def _predicted_seconds(rows: list[dict], case: str, config: str, level: float, d
     same = [r for r in rows if r["case"] == case and r["config"] == ref and r["level"] == level]
     if not same or same[0].get("status") != "ok":
         return None
-    factor = {"cfl0.1": 3.0, "jacobi": 4.0, "1e-5": 1.5}
+    factor = {"cfl0.1": 3.0, "jacobi": 6.0, "1e-5": 1.5}
     return same[0]["time_s"] * next((f for k, f in factor.items() if k in config), 1.2)
 
 
