@@ -58,8 +58,8 @@ PLANS = {
         "hydrostatic": (2, [10, 20, 30]),
         "laplace": (2, [8, 12, 16]),
         "oscillation": (2, [8, 12, 16]),
-        "sessile": (2, [10, 14, 20]),
-        "impact": (3, [4, 6, 8]),
+        "sessile": (2, [8, 10, 14]),
+        "impact": (3, [4, 5, 6]),
     },
     "full": {
         "hydrostatic": (2, [20, 40, 80]),
