@@ -4,10 +4,10 @@
                                            [--time-budget S] [--long-budget S] [--tag NAME]
 
 Writes benchmarks/results/stress_<tag>.json and stress_<tag>.png (energy E(t)/E(step 1) per case and group).
-``--full`` adds the 20 000-step runs (2D). The CPU subset of the README:
-``python -m benchmarks.stress.run_stress --device cpu --dims 2 --steps 400 --tag cpu``. The full grid on a GPU
-runs the two 20k-step cases in processes of their own beside the grid (the GPU is launch-bound at this size, so
-they share it) and merges the three:
+``--full`` adds the 20 000-step runs (2D). The CPU table of the README (the whole grid, 409 s on a 2-core Xeon):
+``python -m benchmarks.stress.run_stress --device cpu --dims 2 3 --steps 400 --steps-3d 200 --full --tag cpu-full``.
+The full grid on a GPU runs the two 20k-step cases in processes of their own beside the grid (the GPU is
+launch-bound at this size, so they share it) and merges the three:
 
     S="python -m benchmarks.stress.run_stress --device cuda"
     $S --full --only-long --select "We = 10" --long-budget 130 --tag h100-long1 &
