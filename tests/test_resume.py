@@ -102,13 +102,14 @@ def test_sigkill_keeps_every_completed_frame_and_resume_matches_the_uninterrupte
     )
     ckpt = tmp_path / "killed.checkpoint.npz"
     clip_dir = tmp_path / "killed.clips"
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 300  # a cold kernel cache compiles first
     try:
         while time.monotonic() < deadline and proc.poll() is None:
             if ckpt.exists() and len(list(clip_dir.glob("killed.*.usdc"))) >= 4:
                 break
             time.sleep(0.01)
         assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+        assert time.monotonic() < deadline, "the run wrote fewer than 4 frames in 300 s"
         os.kill(proc.pid, signal.SIGKILL)  # mid-run: between frames or inside one, wherever it is
     finally:
         proc.wait(timeout=60)
