@@ -1,18 +1,19 @@
 """Step guard: reject a step whose result is unusable and retry it from the untouched input at a smaller dt.
 
-A step is rejected when its PPE did not converge, when its output holds non-finite positions,
-velocities (|u| beyond float32 included), densities or pressures, or when the output velocity jumps:
-max |u_out| dt > ``MAX_STEP_DISPLACEMENT`` dx (a particle would cross more than one spacing in the step,
-4x the default CFL number of 0.25). A rejected step is
-retried from the same input state (the solver only reads ``state_in``; its lagged arrays, see
-:meth:`~dropsph_warp.solver.Solver.persistent_arrays`, are restored) with dt times ``BACKOFF``, at most
-``numerics.step_retries`` times. The controller keeps the reduced scale for the next steps and lets it
-grow back by ``RECOVERY`` per accepted step. When the retries are used up, a step with non-finite output
-stops the run (:class:`~dropsph_warp.solver.SimulationError` naming the particles); an unconverged PPE
-or a jump is accepted and counted.
+A step is rejected when its PPE did not converge, when its output holds non-finite positions, velocities
+(|u| beyond float32 included), densities or pressures, or when the output velocity jumps: max |u_out| dt
+> ``MAX_STEP_DISPLACEMENT`` dx (a particle would cross more than one spacing in the step, 4x the default
+CFL number of 0.25). A rejected step is retried from the same input state (the solver only reads
+``state_in``; its lagged arrays, see :meth:`~dropsph_warp.solver.Solver.persistent_arrays`, are
+restored) with dt times ``BACKOFF``, at most ``numerics.step_retries`` times. The controller keeps the
+reduced scale for the next steps and lets it grow back by ``RECOVERY`` per accepted step. When the
+retries are used up, a step with non-finite output stops the run
+(:class:`~dropsph_warp.solver.SimulationError` naming the particles); an unconverged PPE or a jump is
+accepted and counted.
 
 The policy lives here, outside the kernels; ``numerics.step_retries = 0`` switches it off (no check
-kernel, no copies: the non-finite guard at the start of the next step still stops the run).
+kernel, no copies: the non-finite check at the start of the next step, and the domain check at the end
+of ``advance()``, still stop the run).
 """
 
 from __future__ import annotations
