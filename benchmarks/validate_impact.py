@@ -30,7 +30,7 @@ SCENES = Path(__file__).resolve().parents[1] / "scenes"
 DIAMETER = 0.004  # m
 SPEED = 1.0  # m/s
 DENSITY = 1000.0  # kg/m^3
-DEFAULT_CASES = ((30.0, 200.0), (100.0, 400.0), (200.0, 500.0))  # (We, Re)
+DEFAULT_CASES = ((30.0, 200.0), (100.0, 400.0), (200.0, 250.0))  # (We, Re): K = sqrt(We) Re^(1/4) = 21, 45, 56
 
 
 def impact_overrides(we: float, re: float, r_over_dx: float) -> list[str]:
