@@ -42,12 +42,22 @@ def _volume_radius(sim: Simulation) -> float:
 def test_laplace_pressure_2d():
     sim = Simulation(load_scene("laplace_2d.toml"), "cpu")
     sigma, mu = sim.spec.physics.surface_tension, sim.spec.physics.viscosity
-    samples, ca = [], []
+    dx = sim.spec.numerics.particle_spacing
+    com0 = sim.positions().astype(np.float64).mean(axis=0)
+    samples, ca, drift = [], [], []
     for _ in range(10):  # 50 ms = 1.2 capillary times
         sim.advance_frame()
+        v = sim.velocities().astype(np.float64)
+        # momentum: surface tension alone must leave the centre of mass at rest (float32 round-off: the
+        # mean velocity ~1e-6 of the largest spurious speed, the centre moving ~1e-6 dx in 20 ms)
+        drift.append(np.linalg.norm(v.mean(axis=0)) / np.abs(v).max())
         if sim.time > 0.019:
             samples.append(_core_pressure(sim))
             ca.append(mu * np.linalg.norm(sim.velocities(), axis=1).max() / sigma)
+    com_shift = np.linalg.norm(sim.positions().astype(np.float64).mean(axis=0) - com0) / dx
+    print(f"momentum: max |mean v| / max |v| = {max(drift):.1e}, centre of mass moved {com_shift:.1e} dx")
+    assert max(drift) < 1e-4
+    assert com_shift < 1e-4
     ref = sigma / _volume_radius(sim)
     ratio = np.mean(samples) / ref
     print(f"Laplace 2D R/dx=20: core pressure / (sigma/R) = {ratio:.4f}, Ca = {np.mean(ca):.2e}")
