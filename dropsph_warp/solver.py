@@ -71,7 +71,7 @@ class Solver:
     per list entry); None: on the CPU (arithmetic-bound passes) only.
     """
 
-    ROW_KERNEL_MAX_PARTICLES = 200_000
+    ROW_KERNEL_MAX_PARTICLES = 30_000  # H100: rows win at 1e4 (1.23 vs 1.90 ms), threads at 1e5 (3.31 vs 3.88)
 
     def __init__(
         self,
