@@ -90,8 +90,9 @@ class SmiSampler:
 
 
 def _bus_key(bus: str | None) -> str:
-    """nvidia-smi writes '00000000:41:00.0', Warp '0000:41:00.0' or '41:00.0': compare the last two fields."""
-    return ":".join((bus or "").lower().split(":")[-2:])
+    """nvidia-smi writes '00000000:41:00.0', Warp '0000:41:00.0', '41:00.0' or (measured on an H100 machine)
+    '00000000:00:06' without the function: compare bus and device, the function dropped."""
+    return ":".join((bus or "").lower().split(".")[0].split(":")[-2:])
 
 
 def _plan(scene: Path, n: int, frames: int | None, dim: int, work: Path, label: str):
