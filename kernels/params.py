@@ -38,3 +38,14 @@ def row_kernel(plain):
         return kernel
 
     return mark
+
+
+def row_kernel_pair(make, name: str):
+    """The row kernel ``name`` and its thread twin ``name + "_plain"`` built from one source.
+
+    ``make(rows)`` returns the kernel's Python function; its ``if wp.static(rows):`` branches (resolved when
+    the kernel is built, so the other form's code is never generated) take the particle and lane from
+    ``wp.tid()``, stride by ``wp.block_dim()`` and add the lanes' parts with tile sums, or take one lane
+    and stride 1.  Returns ``(row, plain)``, the row kernel marked as :func:`row_kernel` of ``plain``."""
+    plain = wp.kernel(make(False), name=f"{name}_plain")
+    return row_kernel(plain)(wp.kernel(make(True), name=name)), plain
