@@ -2,76 +2,55 @@
 
 import warp as wp
 
-from .params import SphParams, row_kernel
+from .params import SphParams, row_kernel_pair
 from .sph_kernels import laplacian_factor
 
 wp.set_module_options({"enable_backward": False})
 
 
-@wp.kernel
-def eval_viscosity_morris_plain(
-    particle_x: wp.array(dtype=wp.vec3),
-    particle_v: wp.array(dtype=wp.vec3),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    params: SphParams,
-    # outputs
-    particle_acc: wp.array(dtype=wp.vec3),
-):
-    # a_i = sum_j m_j (mu_i + mu_j) / (rho_i rho_j) F_ij (u_i - u_j), with rho = rho0 (incompressible)
-    i = wp.tid()
-    lane = int(0)
-    xi = particle_x[i]
-    vi = particle_v[i]
-    coeff = 2.0 * params.viscosity * params.volume / params.rest_density
-    acc = wp.vec3(0.0)
-    start = neighbor_start[i]
-    k = start + lane
-    end = start + neighbor_count[i]
-    while k < end:
-        j = neighbor_index[k]
-        rij = xi - particle_x[j]
-        r = wp.length(rij)
-        vj = wp.vec3(0.0)
-        if j < params.fluid_count:
-            vj = particle_v[j]
-        acc += coeff * laplacian_factor(rij, r, params.support, params.kernel_norm, params.eta2) * (vi - vj)
-        k += 1
-    if lane == 0:
-        particle_acc[i] = particle_acc[i] + acc
+def _make_eval_viscosity_morris(rows: bool):
+    def eval_viscosity_morris(
+        particle_x: wp.array(dtype=wp.vec3),
+        particle_v: wp.array(dtype=wp.vec3),
+        neighbor_start: wp.array(dtype=wp.int32),
+        neighbor_count: wp.array(dtype=wp.int32),
+        neighbor_index: wp.array(dtype=wp.int32),
+        params: SphParams,
+        # outputs
+        particle_acc: wp.array(dtype=wp.vec3),
+    ):
+        # a_i = sum_j m_j (mu_i + mu_j) / (rho_i rho_j) F_ij (u_i - u_j), with rho = rho0 (incompressible)
+        if wp.static(rows):
+            i, lane = wp.tid()
+            stride = wp.block_dim()
+        else:
+            i = wp.tid()
+            lane = int(0)
+            stride = int(1)
+        xi = particle_x[i]
+        vi = particle_v[i]
+        coeff = 2.0 * params.viscosity * params.volume / params.rest_density
+        acc = wp.vec3(0.0)
+        start = neighbor_start[i]
+        k = start + lane
+        end = start + neighbor_count[i]
+        while k < end:
+            j = neighbor_index[k]
+            rij = xi - particle_x[j]
+            r = wp.length(rij)
+            vj = wp.vec3(0.0)
+            if j < params.fluid_count:
+                vj = particle_v[j]
+            acc += coeff * laplacian_factor(rij, r, params.support, params.kernel_norm, params.eta2) * (vi - vj)
+            k += stride
+        if wp.static(rows):
+            acc = wp.tile_extract(wp.tile_sum(wp.tile(acc, preserve_type=True)), 0)
+        if lane == 0:
+            particle_acc[i] = particle_acc[i] + acc
+
+    return eval_viscosity_morris
 
 
-@row_kernel(eval_viscosity_morris_plain)
-@wp.kernel
-def eval_viscosity_morris(
-    particle_x: wp.array(dtype=wp.vec3),
-    particle_v: wp.array(dtype=wp.vec3),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    params: SphParams,
-    # outputs
-    particle_acc: wp.array(dtype=wp.vec3),
-):
-    # a_i = sum_j m_j (mu_i + mu_j) / (rho_i rho_j) F_ij (u_i - u_j), with rho = rho0 (incompressible)
-    i, lane = wp.tid()
-    xi = particle_x[i]
-    vi = particle_v[i]
-    coeff = 2.0 * params.viscosity * params.volume / params.rest_density
-    acc = wp.vec3(0.0)
-    start = neighbor_start[i]
-    k = start + lane
-    end = start + neighbor_count[i]
-    while k < end:
-        j = neighbor_index[k]
-        rij = xi - particle_x[j]
-        r = wp.length(rij)
-        vj = wp.vec3(0.0)
-        if j < params.fluid_count:
-            vj = particle_v[j]
-        acc += coeff * laplacian_factor(rij, r, params.support, params.kernel_norm, params.eta2) * (vi - vj)
-        k += wp.block_dim()
-    acc = wp.tile_extract(wp.tile_sum(wp.tile(acc, preserve_type=True)), 0)
-    if lane == 0:
-        particle_acc[i] = particle_acc[i] + acc
+eval_viscosity_morris, eval_viscosity_morris_plain = row_kernel_pair(
+    _make_eval_viscosity_morris, "eval_viscosity_morris"
+)
