@@ -15,105 +15,67 @@ and making it a p = 0 Dirichlet row would let the clump collapse further.
 
 import warp as wp
 
-from .params import SphParams, row_kernel
+from .params import SphParams, row_kernel_pair
 
 wp.set_module_options({"enable_backward": False})
 
 
-@wp.kernel
-def compute_free_surface_plain(
-    particle_x: wp.array(dtype=wp.vec3),
-    particle_divergence: wp.array(dtype=float),
-    particle_density: wp.array(dtype=float),
-    particle_color_grad: wp.array(dtype=wp.vec3),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    params: SphParams,
-    threshold: float,
-    # outputs
-    particle_free_surface: wp.array(dtype=wp.int32),
-):
-    i = wp.tid()
-    lane = int(0)
-    div = particle_divergence[i]
-    flag = int(0)
-    scan = int(0)
-    dx = params.spacing
-    xi = particle_x[i]
-    target = xi
-    if particle_density[i] >= 0.95 * params.rest_density:
-        flag = 0
-    elif div < threshold:
-        flag = 1
-    elif div < 0.95 * float(params.dimension):
-        gc = particle_color_grad[i]
-        gl = wp.length(gc)
-        if gl > 1.0e-6 / params.spacing:
-            target = xi - (dx / gl) * gc
-            scan = 1
-    empty = int(1)
-    if scan == 1:
-        start = neighbor_start[i]
-        k = start + lane
-        end = start + neighbor_count[i]
-        while k < end:
-            xj = particle_x[neighbor_index[k]]
-            if wp.length(xj - xi) < 1.41421356 * dx:
-                if wp.length(xj - target) < dx:
-                    empty = 0
-            k += 1
-    if lane == 0:
-        if scan == 1 and empty == 1:
+def _make_compute_free_surface(rows: bool):
+    def compute_free_surface(
+        particle_x: wp.array(dtype=wp.vec3),
+        particle_divergence: wp.array(dtype=float),
+        particle_density: wp.array(dtype=float),
+        particle_color_grad: wp.array(dtype=wp.vec3),
+        neighbor_start: wp.array(dtype=wp.int32),
+        neighbor_count: wp.array(dtype=wp.int32),
+        neighbor_index: wp.array(dtype=wp.int32),
+        params: SphParams,
+        threshold: float,
+        # outputs
+        particle_free_surface: wp.array(dtype=wp.int32),
+    ):
+        if wp.static(rows):
+            i, lane = wp.tid()
+            stride = wp.block_dim()
+        else:
+            i = wp.tid()
+            lane = int(0)
+            stride = int(1)
+        div = particle_divergence[i]
+        flag = int(0)
+        scan = int(0)
+        dx = params.spacing
+        xi = particle_x[i]
+        target = xi
+        if particle_density[i] >= 0.95 * params.rest_density:
+            flag = 0
+        elif div < threshold:
             flag = 1
-        particle_free_surface[i] = flag
+        elif div < 0.95 * float(params.dimension):
+            gc = particle_color_grad[i]
+            gl = wp.length(gc)
+            if gl > 1.0e-6 / params.spacing:
+                target = xi - (dx / gl) * gc
+                scan = 1
+        empty = int(1)
+        if scan == 1:
+            start = neighbor_start[i]
+            k = start + lane
+            end = start + neighbor_count[i]
+            while k < end:
+                xj = particle_x[neighbor_index[k]]
+                if wp.length(xj - xi) < 1.41421356 * dx:
+                    if wp.length(xj - target) < dx:
+                        empty = 0
+                k += stride
+        if wp.static(rows):
+            empty = wp.tile_extract(wp.tile_min(wp.tile(empty)), 0)
+        if lane == 0:
+            if scan == 1 and empty == 1:
+                flag = 1
+            particle_free_surface[i] = flag
+
+    return compute_free_surface
 
 
-@row_kernel(compute_free_surface_plain)
-@wp.kernel
-def compute_free_surface(
-    particle_x: wp.array(dtype=wp.vec3),
-    particle_divergence: wp.array(dtype=float),
-    particle_density: wp.array(dtype=float),
-    particle_color_grad: wp.array(dtype=wp.vec3),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    params: SphParams,
-    threshold: float,
-    # outputs
-    particle_free_surface: wp.array(dtype=wp.int32),
-):
-    i, lane = wp.tid()
-    div = particle_divergence[i]
-    flag = int(0)
-    scan = int(0)
-    dx = params.spacing
-    xi = particle_x[i]
-    target = xi
-    if particle_density[i] >= 0.95 * params.rest_density:
-        flag = 0
-    elif div < threshold:
-        flag = 1
-    elif div < 0.95 * float(params.dimension):
-        gc = particle_color_grad[i]
-        gl = wp.length(gc)
-        if gl > 1.0e-6 / params.spacing:
-            target = xi - (dx / gl) * gc
-            scan = 1
-    empty = int(1)
-    if scan == 1:
-        start = neighbor_start[i]
-        k = start + lane
-        end = start + neighbor_count[i]
-        while k < end:
-            xj = particle_x[neighbor_index[k]]
-            if wp.length(xj - xi) < 1.41421356 * dx:
-                if wp.length(xj - target) < dx:
-                    empty = 0
-            k += wp.block_dim()
-    empty = wp.tile_extract(wp.tile_min(wp.tile(empty)), 0)
-    if lane == 0:
-        if scan == 1 and empty == 1:
-            flag = 1
-        particle_free_surface[i] = flag
+compute_free_surface, compute_free_surface_plain = row_kernel_pair(_make_compute_free_surface, "compute_free_surface")
