@@ -6,98 +6,64 @@ U is the step's maximum speed (as Xu et al. 2009), not the particle's own: stagn
 
 import warp as wp
 
-from .params import SphParams, row_kernel
+from .params import SphParams, row_kernel_pair
 from .step import DT, MAX_SPEED
 
 wp.set_module_options({"enable_backward": False})
 
 
-@wp.kernel
-def apply_shifting_plain(
-    particle_v: wp.array(dtype=wp.vec3),
-    particle_color_grad: wp.array(dtype=wp.vec3),
-    particle_free_surface: wp.array(dtype=wp.int32),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    params: SphParams,
-    coefficient: float,
-    scalars: wp.array(dtype=wp.float64),
-    # outputs
-    particle_x: wp.array(dtype=wp.vec3),
-):
-    i = wp.tid()
-    lane = int(0)
-    near = int(0)
-    if particle_free_surface[i] != 0:
-        near = 1
-    start = neighbor_start[i]
-    k = start + lane
-    end = start + neighbor_count[i]
-    while k < end:
-        j = neighbor_index[k]
-        if j < params.fluid_count:
-            if particle_free_surface[j] != 0:
-                near = 1
-        k += 1
-    if lane == 0:
-        max_speed = float(scalars[MAX_SPEED])
-        dt = float(scalars[DT])
-        grad_c = particle_color_grad[i]
-        dr = -coefficient * params.support * max_speed * dt * grad_c
-        if near != 0:
-            gl = wp.length(grad_c)
-            if gl > 0.0:
-                n = grad_c / gl
-                dr = dr - wp.dot(dr, n) * n
-        cap = 0.1 * params.spacing
-        dl = wp.length(dr)
-        if dl > cap:
-            dr = dr * (cap / dl)
-        particle_x[i] = particle_x[i] + dr
+def _make_apply_shifting(rows: bool):
+    def apply_shifting(
+        particle_v: wp.array(dtype=wp.vec3),
+        particle_color_grad: wp.array(dtype=wp.vec3),
+        particle_free_surface: wp.array(dtype=wp.int32),
+        neighbor_start: wp.array(dtype=wp.int32),
+        neighbor_count: wp.array(dtype=wp.int32),
+        neighbor_index: wp.array(dtype=wp.int32),
+        params: SphParams,
+        coefficient: float,
+        scalars: wp.array(dtype=wp.float64),
+        # outputs
+        particle_x: wp.array(dtype=wp.vec3),
+    ):
+        if wp.static(rows):
+            i, lane = wp.tid()
+            stride = wp.block_dim()
+        else:
+            i = wp.tid()
+            lane = int(0)
+            stride = int(1)
+        near = int(0)
+        if particle_free_surface[i] != 0:
+            near = 1
+        start = neighbor_start[i]
+        k = start + lane
+        end = start + neighbor_count[i]
+        while k < end:
+            j = neighbor_index[k]
+            if j < params.fluid_count:
+                if particle_free_surface[j] != 0:
+                    near = 1
+            k += stride
+        if wp.static(rows):
+            near = wp.tile_extract(wp.tile_max(wp.tile(near)), 0)
+        if lane == 0:
+            max_speed = float(scalars[MAX_SPEED])
+            dt = float(scalars[DT])
+            grad_c = particle_color_grad[i]
+            dr = -coefficient * params.support * max_speed * dt * grad_c
+            if near != 0:
+                gl = wp.length(grad_c)
+                if gl > 0.0:
+                    n = grad_c / gl
+                    dr = dr - wp.dot(dr, n) * n
+            cap = 0.1 * params.spacing
+            dl = wp.length(dr)
+            if dl > cap:
+                dr = dr * (cap / dl)
+            particle_x[i] = particle_x[i] + dr
+
+    return apply_shifting
 
 
-@row_kernel(apply_shifting_plain)
-@wp.kernel
-def apply_shifting(
-    particle_v: wp.array(dtype=wp.vec3),
-    particle_color_grad: wp.array(dtype=wp.vec3),
-    particle_free_surface: wp.array(dtype=wp.int32),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    params: SphParams,
-    coefficient: float,
-    scalars: wp.array(dtype=wp.float64),
-    # outputs
-    particle_x: wp.array(dtype=wp.vec3),
-):
-    i, lane = wp.tid()
-    near = int(0)
-    if particle_free_surface[i] != 0:
-        near = 1
-    start = neighbor_start[i]
-    k = start + lane
-    end = start + neighbor_count[i]
-    while k < end:
-        j = neighbor_index[k]
-        if j < params.fluid_count:
-            if particle_free_surface[j] != 0:
-                near = 1
-        k += wp.block_dim()
-    near = wp.tile_extract(wp.tile_max(wp.tile(near)), 0)
-    if lane == 0:
-        max_speed = float(scalars[MAX_SPEED])
-        dt = float(scalars[DT])
-        grad_c = particle_color_grad[i]
-        dr = -coefficient * params.support * max_speed * dt * grad_c
-        if near != 0:
-            gl = wp.length(grad_c)
-            if gl > 0.0:
-                n = grad_c / gl
-                dr = dr - wp.dot(dr, n) * n
-        cap = 0.1 * params.spacing
-        dl = wp.length(dr)
-        if dl > cap:
-            dr = dr * (cap / dl)
-        particle_x[i] = particle_x[i] + dr
+apply_shifting, apply_shifting_plain = row_kernel_pair(_make_apply_shifting, "apply_shifting")
