@@ -31,7 +31,7 @@ counted as present because their ghosts continue the field linearly).
 
 import warp as wp
 
-from .params import SphParams, row_kernel
+from .params import SphParams, row_kernel_pair
 from .sph_kernels import cubic_grad, laplacian_factor
 from .step import DENSITY_DT, DT
 
@@ -74,351 +74,214 @@ def ppe_coefficient(rij: wp.vec3, r: float, params: SphParams):
     return -2.0 * params.volume * laplacian_factor(rij, r, params.support, params.kernel_norm, params.eta2)
 
 
-@wp.kernel
-def compute_ppe_system_plain(
-    particle_x: wp.array(dtype=wp.vec3),
-    particle_v_star: wp.array(dtype=wp.vec3),
-    particle_density: wp.array(dtype=float),
-    particle_free_surface: wp.array(dtype=wp.int32),
-    particle_pressure_grad_prev: wp.array(dtype=wp.vec3),
-    surface_pressure: wp.array(dtype=float),
-    has_surface_pressure: int,
-    wall_normal: wp.array(dtype=wp.vec3),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    params: SphParams,
-    scalars: wp.array(dtype=wp.float64),
-    density_relaxation: float,
-    store_coefficients: int,
-    # outputs
-    ppe_rhs: wp.array(dtype=float),
-    ppe_diag: wp.array(dtype=float),
-    ppe_coefficient_cache: wp.array(dtype=float),
-):
-    i = wp.tid()
-    lane = int(0)
-    surface = particle_free_surface[i] != 0
-    dt = float(scalars[DT])
-    density_dt = float(scalars[DENSITY_DT])
-    xi = particle_x[i]
-    ui = particle_v_star[i]
-    grad_prev = particle_pressure_grad_prev[i]
-    h = params.support
-    norm = params.kernel_norm
-    vol = params.volume
-    rho0 = params.rest_density
-    g_mag = wp.length(params.gravity)
-    div = float(0.0)
-    diag = float(0.0)
-    wall = float(0.0)
-    moment = wp.vec3(0.0)
-    near_surface = int(0)
-    dirichlet = float(0.0)
-    if not surface:
-        start = neighbor_start[i]
-        k = start + lane
-        end = start + neighbor_count[i]
-        while k < end:
-            j = neighbor_index[k]
-            xj = particle_x[j]
-            rij = xi - xj
-            r = wp.length(rij)
-            a = ppe_coefficient(rij, r, params)
-            moment -= a * rij
-            if j < params.fluid_count:
-                if store_coefficients != 0:
-                    ppe_coefficient_cache[k] = a  # a_ij for the operator/sweeps of the CPU path
-                div += vol * wp.dot(particle_v_star[j] - ui, cubic_grad(rij, r, h, norm))
-                diag += a
-                near_surface = wp.max(near_surface, particle_free_surface[j])
-                if has_surface_pressure != 0:
-                    if particle_free_surface[j] != 0:
-                        dirichlet += a * surface_pressure[j]
-            else:
-                wn = wall_normal[j - params.fluid_count]
-                wall += a * wall_ghost_offset(xi, ui, grad_prev, xj, wn, rho0, dt, True, g_mag)
-            k += 1
-    if lane == 0:
-        if surface:
-            p_dirichlet = float(0.0)
-            if has_surface_pressure != 0:
-                p_dirichlet = surface_pressure[i]
-            ppe_rhs[i] = p_dirichlet
-            ppe_diag[i] = 1.0
+def _make_compute_ppe_system(rows: bool):
+    def compute_ppe_system(
+        particle_x: wp.array(dtype=wp.vec3),
+        particle_v_star: wp.array(dtype=wp.vec3),
+        particle_density: wp.array(dtype=float),
+        particle_free_surface: wp.array(dtype=wp.int32),
+        particle_pressure_grad_prev: wp.array(dtype=wp.vec3),
+        surface_pressure: wp.array(dtype=float),
+        has_surface_pressure: int,
+        wall_normal: wp.array(dtype=wp.vec3),
+        neighbor_start: wp.array(dtype=wp.int32),
+        neighbor_count: wp.array(dtype=wp.int32),
+        neighbor_index: wp.array(dtype=wp.int32),
+        params: SphParams,
+        scalars: wp.array(dtype=wp.float64),
+        density_relaxation: float,
+        store_coefficients: int,
+        # outputs
+        ppe_rhs: wp.array(dtype=float),
+        ppe_diag: wp.array(dtype=float),
+        ppe_coefficient_cache: wp.array(dtype=float),
+    ):
+        if wp.static(rows):
+            i, lane = wp.tid()
+            stride = wp.block_dim()
         else:
-            compression = particle_density[i] / rho0 - 1.0
-            if near_surface != 0:
-                compression = wp.max(compression, 0.0)
-            truncation = wp.dot(moment, grad_prev)
-            ppe_rhs[i] = (
-                -rho0 * div / dt
-                + density_relaxation * rho0 * compression / (dt * density_dt)
-                + wall
-                - truncation
-                + dirichlet
-            )
-            ppe_diag[i] = wp.max(diag, 1.0e-30)
+            i = wp.tid()
+            lane = int(0)
+            stride = int(1)
+        surface = particle_free_surface[i] != 0
+        dt = float(scalars[DT])
+        density_dt = float(scalars[DENSITY_DT])
+        xi = particle_x[i]
+        ui = particle_v_star[i]
+        grad_prev = particle_pressure_grad_prev[i]
+        h = params.support
+        norm = params.kernel_norm
+        vol = params.volume
+        rho0 = params.rest_density
+        g_mag = wp.length(params.gravity)
+        div = float(0.0)
+        diag = float(0.0)
+        wall = float(0.0)
+        moment = wp.vec3(0.0)
+        near_surface = int(0)
+        dirichlet = float(0.0)
+        if not surface:
+            start = neighbor_start[i]
+            k = start + lane
+            end = start + neighbor_count[i]
+            while k < end:
+                j = neighbor_index[k]
+                xj = particle_x[j]
+                rij = xi - xj
+                r = wp.length(rij)
+                a = ppe_coefficient(rij, r, params)
+                moment -= a * rij
+                if j < params.fluid_count:
+                    if store_coefficients != 0:
+                        ppe_coefficient_cache[k] = a  # a_ij for the operator/sweeps of the CPU path
+                    div += vol * wp.dot(particle_v_star[j] - ui, cubic_grad(rij, r, h, norm))
+                    diag += a
+                    near_surface = wp.max(near_surface, particle_free_surface[j])
+                    if has_surface_pressure != 0:
+                        if particle_free_surface[j] != 0:
+                            dirichlet += a * surface_pressure[j]
+                else:
+                    wn = wall_normal[j - params.fluid_count]
+                    wall += a * wall_ghost_offset(xi, ui, grad_prev, xj, wn, rho0, dt, True, g_mag)
+                k += stride
+        if wp.static(rows):
+            div = wp.tile_extract(wp.tile_sum(wp.tile(div)), 0)
+            diag = wp.tile_extract(wp.tile_sum(wp.tile(diag)), 0)
+            wall = wp.tile_extract(wp.tile_sum(wp.tile(wall)), 0)
+            moment = wp.tile_extract(wp.tile_sum(wp.tile(moment, preserve_type=True)), 0)
+            near_surface = wp.tile_extract(wp.tile_max(wp.tile(near_surface)), 0)
+            dirichlet = wp.tile_extract(wp.tile_sum(wp.tile(dirichlet)), 0)
+        if lane == 0:
+            if surface:
+                p_dirichlet = float(0.0)
+                if has_surface_pressure != 0:
+                    p_dirichlet = surface_pressure[i]
+                ppe_rhs[i] = p_dirichlet
+                ppe_diag[i] = 1.0
+            else:
+                compression = particle_density[i] / rho0 - 1.0
+                if near_surface != 0:
+                    compression = wp.max(compression, 0.0)
+                truncation = wp.dot(moment, grad_prev)
+                ppe_rhs[i] = (
+                    -rho0 * div / dt
+                    + density_relaxation * rho0 * compression / (dt * density_dt)
+                    + wall
+                    - truncation
+                    + dirichlet
+                )
+                ppe_diag[i] = wp.max(diag, 1.0e-30)
+
+    return compute_ppe_system
 
 
-@row_kernel(compute_ppe_system_plain)
-@wp.kernel
-def compute_ppe_system(
-    particle_x: wp.array(dtype=wp.vec3),
-    particle_v_star: wp.array(dtype=wp.vec3),
-    particle_density: wp.array(dtype=float),
-    particle_free_surface: wp.array(dtype=wp.int32),
-    particle_pressure_grad_prev: wp.array(dtype=wp.vec3),
-    surface_pressure: wp.array(dtype=float),
-    has_surface_pressure: int,
-    wall_normal: wp.array(dtype=wp.vec3),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    params: SphParams,
-    scalars: wp.array(dtype=wp.float64),
-    density_relaxation: float,
-    store_coefficients: int,
-    # outputs
-    ppe_rhs: wp.array(dtype=float),
-    ppe_diag: wp.array(dtype=float),
-    ppe_coefficient_cache: wp.array(dtype=float),
-):
-    i, lane = wp.tid()
-    surface = particle_free_surface[i] != 0
-    dt = float(scalars[DT])
-    density_dt = float(scalars[DENSITY_DT])
-    xi = particle_x[i]
-    ui = particle_v_star[i]
-    grad_prev = particle_pressure_grad_prev[i]
-    h = params.support
-    norm = params.kernel_norm
-    vol = params.volume
-    rho0 = params.rest_density
-    g_mag = wp.length(params.gravity)
-    div = float(0.0)
-    diag = float(0.0)
-    wall = float(0.0)
-    moment = wp.vec3(0.0)
-    near_surface = int(0)
-    dirichlet = float(0.0)
-    if not surface:
-        start = neighbor_start[i]
-        k = start + lane
-        end = start + neighbor_count[i]
-        while k < end:
-            j = neighbor_index[k]
-            xj = particle_x[j]
-            rij = xi - xj
-            r = wp.length(rij)
-            a = ppe_coefficient(rij, r, params)
-            moment -= a * rij
-            if j < params.fluid_count:
-                if store_coefficients != 0:
-                    ppe_coefficient_cache[k] = a  # a_ij for the operator/sweeps of the CPU path
-                div += vol * wp.dot(particle_v_star[j] - ui, cubic_grad(rij, r, h, norm))
-                diag += a
-                near_surface = wp.max(near_surface, particle_free_surface[j])
-                if has_surface_pressure != 0:
-                    if particle_free_surface[j] != 0:
-                        dirichlet += a * surface_pressure[j]
-            else:
-                wn = wall_normal[j - params.fluid_count]
-                wall += a * wall_ghost_offset(xi, ui, grad_prev, xj, wn, rho0, dt, True, g_mag)
-            k += wp.block_dim()
-    div = wp.tile_extract(wp.tile_sum(wp.tile(div)), 0)
-    diag = wp.tile_extract(wp.tile_sum(wp.tile(diag)), 0)
-    wall = wp.tile_extract(wp.tile_sum(wp.tile(wall)), 0)
-    moment = wp.tile_extract(wp.tile_sum(wp.tile(moment, preserve_type=True)), 0)
-    near_surface = wp.tile_extract(wp.tile_max(wp.tile(near_surface)), 0)
-    dirichlet = wp.tile_extract(wp.tile_sum(wp.tile(dirichlet)), 0)
-    if lane == 0:
-        if surface:
-            p_dirichlet = float(0.0)
-            if has_surface_pressure != 0:
-                p_dirichlet = surface_pressure[i]
-            ppe_rhs[i] = p_dirichlet
-            ppe_diag[i] = 1.0
-        else:
-            compression = particle_density[i] / rho0 - 1.0
-            if near_surface != 0:
-                compression = wp.max(compression, 0.0)
-            truncation = wp.dot(moment, grad_prev)
-            ppe_rhs[i] = (
-                -rho0 * div / dt
-                + density_relaxation * rho0 * compression / (dt * density_dt)
-                + wall
-                - truncation
-                + dirichlet
-            )
-            ppe_diag[i] = wp.max(diag, 1.0e-30)
+compute_ppe_system, compute_ppe_system_plain = row_kernel_pair(_make_compute_ppe_system, "compute_ppe_system")
 
 
 # The operator and the Jacobi sweep are the PPE's inner loop (20+ passes a step): row kernels (params.py).
-@wp.kernel
-def apply_ppe_operator_plain(
-    particle_x: wp.array(dtype=wp.vec3),
-    particle_free_surface: wp.array(dtype=wp.int32),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    params: SphParams,
-    pressure: wp.array(dtype=float),
-    # outputs
-    result: wp.array(dtype=float),
-):
-    i = wp.tid()
-    lane = int(0)
-    pi = pressure[i]
-    surface = particle_free_surface[i] != 0
-    acc = float(0.0)
-    if not surface:
-        xi = particle_x[i]
-        start = neighbor_start[i]
-        k = start + lane
-        end = start + neighbor_count[i]
-        while k < end:
-            j = neighbor_index[k]
-            if j < params.fluid_count:
-                rij = xi - particle_x[j]
-                r = wp.length(rij)
-                a = ppe_coefficient(rij, r, params)
-                pj = float(0.0)
-                if particle_free_surface[j] == 0:
-                    pj = pressure[j]
-                acc += a * (pi - pj)
-            k += 1
-    total = acc
-    if lane == 0:
-        if surface:
-            result[i] = pi
+def _make_apply_ppe_operator(rows: bool):
+    def apply_ppe_operator(
+        particle_x: wp.array(dtype=wp.vec3),
+        particle_free_surface: wp.array(dtype=wp.int32),
+        neighbor_start: wp.array(dtype=wp.int32),
+        neighbor_count: wp.array(dtype=wp.int32),
+        neighbor_index: wp.array(dtype=wp.int32),
+        params: SphParams,
+        pressure: wp.array(dtype=float),
+        # outputs
+        result: wp.array(dtype=float),
+    ):
+        if wp.static(rows):
+            i, lane = wp.tid()
+            stride = wp.block_dim()
         else:
-            result[i] = total
-
-
-@row_kernel(apply_ppe_operator_plain)
-@wp.kernel
-def apply_ppe_operator(
-    particle_x: wp.array(dtype=wp.vec3),
-    particle_free_surface: wp.array(dtype=wp.int32),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    params: SphParams,
-    pressure: wp.array(dtype=float),
-    # outputs
-    result: wp.array(dtype=float),
-):
-    i, lane = wp.tid()
-    pi = pressure[i]
-    surface = particle_free_surface[i] != 0
-    acc = float(0.0)
-    if not surface:
-        xi = particle_x[i]
-        start = neighbor_start[i]
-        k = start + lane
-        end = start + neighbor_count[i]
-        while k < end:
-            j = neighbor_index[k]
-            if j < params.fluid_count:
-                rij = xi - particle_x[j]
-                r = wp.length(rij)
-                a = ppe_coefficient(rij, r, params)
-                pj = float(0.0)
-                if particle_free_surface[j] == 0:
-                    pj = pressure[j]
-                acc += a * (pi - pj)
-            k += wp.block_dim()
-    total = wp.tile_extract(wp.tile_sum(wp.tile(acc)), 0)
-    if lane == 0:
-        if surface:
-            result[i] = pi
-        else:
-            result[i] = total
-
-
-@wp.kernel
-def solve_jacobi_sweep_plain(
-    particle_x: wp.array(dtype=wp.vec3),
-    particle_free_surface: wp.array(dtype=wp.int32),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    params: SphParams,
-    ppe_rhs: wp.array(dtype=float),
-    ppe_diag: wp.array(dtype=float),
-    relaxation: float,
-    pressure_in: wp.array(dtype=float),
-    # outputs
-    pressure_out: wp.array(dtype=float),
-):
-    i = wp.tid()
-    lane = int(0)
-    surface = particle_free_surface[i] != 0
-    off = float(0.0)
-    if not surface:
-        xi = particle_x[i]
-        start = neighbor_start[i]
-        k = start + lane
-        end = start + neighbor_count[i]
-        while k < end:
-            j = neighbor_index[k]
-            if j < params.fluid_count:
-                if particle_free_surface[j] == 0:
+            i = wp.tid()
+            lane = int(0)
+            stride = int(1)
+        pi = pressure[i]
+        surface = particle_free_surface[i] != 0
+        acc = float(0.0)
+        if not surface:
+            xi = particle_x[i]
+            start = neighbor_start[i]
+            k = start + lane
+            end = start + neighbor_count[i]
+            while k < end:
+                j = neighbor_index[k]
+                if j < params.fluid_count:
                     rij = xi - particle_x[j]
                     r = wp.length(rij)
                     a = ppe_coefficient(rij, r, params)
-                    off += a * pressure_in[j]
-            k += 1
-    total = off
-    if lane == 0:
-        if surface:
-            pressure_out[i] = ppe_rhs[i]  # the Dirichlet value (0, or the Laplace pressure)
-        else:
-            p_jacobi = (ppe_rhs[i] + total) / ppe_diag[i]
-            pressure_out[i] = (1.0 - relaxation) * pressure_in[i] + relaxation * p_jacobi
+                    pj = float(0.0)
+                    if particle_free_surface[j] == 0:
+                        pj = pressure[j]
+                    acc += a * (pi - pj)
+                k += stride
+        if wp.static(rows):
+            acc = wp.tile_extract(wp.tile_sum(wp.tile(acc)), 0)
+        if lane == 0:
+            if surface:
+                result[i] = pi
+            else:
+                result[i] = acc
+
+    return apply_ppe_operator
 
 
-@row_kernel(solve_jacobi_sweep_plain)
-@wp.kernel
-def solve_jacobi_sweep(
-    particle_x: wp.array(dtype=wp.vec3),
-    particle_free_surface: wp.array(dtype=wp.int32),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    params: SphParams,
-    ppe_rhs: wp.array(dtype=float),
-    ppe_diag: wp.array(dtype=float),
-    relaxation: float,
-    pressure_in: wp.array(dtype=float),
-    # outputs
-    pressure_out: wp.array(dtype=float),
-):
-    i, lane = wp.tid()
-    surface = particle_free_surface[i] != 0
-    off = float(0.0)
-    if not surface:
-        xi = particle_x[i]
-        start = neighbor_start[i]
-        k = start + lane
-        end = start + neighbor_count[i]
-        while k < end:
-            j = neighbor_index[k]
-            if j < params.fluid_count:
-                if particle_free_surface[j] == 0:
-                    rij = xi - particle_x[j]
-                    r = wp.length(rij)
-                    a = ppe_coefficient(rij, r, params)
-                    off += a * pressure_in[j]
-            k += wp.block_dim()
-    total = wp.tile_extract(wp.tile_sum(wp.tile(off)), 0)
-    if lane == 0:
-        if surface:
-            pressure_out[i] = ppe_rhs[i]  # the Dirichlet value (0, or the Laplace pressure)
+apply_ppe_operator, apply_ppe_operator_plain = row_kernel_pair(_make_apply_ppe_operator, "apply_ppe_operator")
+
+
+def _make_solve_jacobi_sweep(rows: bool):
+    def solve_jacobi_sweep(
+        particle_x: wp.array(dtype=wp.vec3),
+        particle_free_surface: wp.array(dtype=wp.int32),
+        neighbor_start: wp.array(dtype=wp.int32),
+        neighbor_count: wp.array(dtype=wp.int32),
+        neighbor_index: wp.array(dtype=wp.int32),
+        params: SphParams,
+        ppe_rhs: wp.array(dtype=float),
+        ppe_diag: wp.array(dtype=float),
+        relaxation: float,
+        pressure_in: wp.array(dtype=float),
+        # outputs
+        pressure_out: wp.array(dtype=float),
+    ):
+        if wp.static(rows):
+            i, lane = wp.tid()
+            stride = wp.block_dim()
         else:
-            p_jacobi = (ppe_rhs[i] + total) / ppe_diag[i]
-            pressure_out[i] = (1.0 - relaxation) * pressure_in[i] + relaxation * p_jacobi
+            i = wp.tid()
+            lane = int(0)
+            stride = int(1)
+        surface = particle_free_surface[i] != 0
+        off = float(0.0)
+        if not surface:
+            xi = particle_x[i]
+            start = neighbor_start[i]
+            k = start + lane
+            end = start + neighbor_count[i]
+            while k < end:
+                j = neighbor_index[k]
+                if j < params.fluid_count:
+                    if particle_free_surface[j] == 0:
+                        rij = xi - particle_x[j]
+                        r = wp.length(rij)
+                        a = ppe_coefficient(rij, r, params)
+                        off += a * pressure_in[j]
+                k += stride
+        if wp.static(rows):
+            off = wp.tile_extract(wp.tile_sum(wp.tile(off)), 0)
+        if lane == 0:
+            if surface:
+                pressure_out[i] = ppe_rhs[i]  # the Dirichlet value (0, or the Laplace pressure)
+            else:
+                p_jacobi = (ppe_rhs[i] + off) / ppe_diag[i]
+                pressure_out[i] = (1.0 - relaxation) * pressure_in[i] + relaxation * p_jacobi
+
+    return solve_jacobi_sweep
+
+
+solve_jacobi_sweep, solve_jacobi_sweep_plain = row_kernel_pair(_make_solve_jacobi_sweep, "solve_jacobi_sweep")
 
 
 # With the pair coefficients stored by compute_ppe_system (``store_coefficients``): the same sums without
@@ -560,107 +423,67 @@ def solve_cg_direction(
     direction[i] = z[i] + beta * direction[i]
 
 
-@wp.kernel
-def apply_pressure_correction_plain(
-    particle_x: wp.array(dtype=wp.vec3),
-    particle_v_star: wp.array(dtype=wp.vec3),
-    particle_renorm: wp.array(dtype=wp.mat33),
-    particle_free_surface: wp.array(dtype=wp.int32),
-    wall_normal: wp.array(dtype=wp.vec3),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    params: SphParams,
-    pressure: wp.array(dtype=float),
-    scalars: wp.array(dtype=wp.float64),
-    # outputs
-    particle_v: wp.array(dtype=wp.vec3),
-    particle_pressure_grad: wp.array(dtype=wp.vec3),
-):
-    # particle_pressure_grad holds the previous step's gradient on entry (for the wall ghosts).
-    # u^{n+1} = u* - dt / rho0 L_i sum_j V (p_j - p_i) grad W_ij  (renormalised, first-order consistent)
-    i = wp.tid()
-    lane = int(0)
-    dt = float(scalars[DT])
-    xi = particle_x[i]
-    ui = particle_v_star[i]
-    pi = pressure[i]
-    rho0 = params.rest_density
-    two_sided = particle_free_surface[i] == 0
-    g_mag = wp.length(params.gravity)
-    grad_prev = particle_pressure_grad[i]
-    g = wp.vec3(0.0)
-    start = neighbor_start[i]
-    k = start + lane
-    end = start + neighbor_count[i]
-    while k < end:
-        j = neighbor_index[k]
-        xj = particle_x[j]
-        rij = xi - xj
-        r = wp.length(rij)
-        dp = float(0.0)
-        if j < params.fluid_count:
-            dp = pressure[j] - pi
+def _make_apply_pressure_correction(rows: bool):
+    def apply_pressure_correction(
+        particle_x: wp.array(dtype=wp.vec3),
+        particle_v_star: wp.array(dtype=wp.vec3),
+        particle_renorm: wp.array(dtype=wp.mat33),
+        particle_free_surface: wp.array(dtype=wp.int32),
+        wall_normal: wp.array(dtype=wp.vec3),
+        neighbor_start: wp.array(dtype=wp.int32),
+        neighbor_count: wp.array(dtype=wp.int32),
+        neighbor_index: wp.array(dtype=wp.int32),
+        params: SphParams,
+        pressure: wp.array(dtype=float),
+        scalars: wp.array(dtype=wp.float64),
+        # outputs
+        particle_v: wp.array(dtype=wp.vec3),
+        particle_pressure_grad: wp.array(dtype=wp.vec3),
+    ):
+        # particle_pressure_grad holds the previous step's gradient on entry (for the wall ghosts).
+        # u^{n+1} = u* - dt / rho0 L_i sum_j V (p_j - p_i) grad W_ij  (renormalised, first-order consistent)
+        if wp.static(rows):
+            i, lane = wp.tid()
+            stride = wp.block_dim()
         else:
-            wn = wall_normal[j - params.fluid_count]
-            dp = wall_ghost_offset(xi, ui, grad_prev, xj, wn, rho0, dt, two_sided, g_mag)
-        g += params.volume * dp * cubic_grad(rij, r, params.support, params.kernel_norm)
-        k += 1
-    if lane == 0:
-        grad_p = particle_renorm[i] * g
-        particle_pressure_grad[i] = grad_p
-        particle_v[i] = ui - (dt / rho0) * grad_p
+            i = wp.tid()
+            lane = int(0)
+            stride = int(1)
+        dt = float(scalars[DT])
+        xi = particle_x[i]
+        ui = particle_v_star[i]
+        pi = pressure[i]
+        rho0 = params.rest_density
+        two_sided = particle_free_surface[i] == 0
+        g_mag = wp.length(params.gravity)
+        grad_prev = particle_pressure_grad[i]
+        g = wp.vec3(0.0)
+        start = neighbor_start[i]
+        k = start + lane
+        end = start + neighbor_count[i]
+        while k < end:
+            j = neighbor_index[k]
+            xj = particle_x[j]
+            rij = xi - xj
+            r = wp.length(rij)
+            dp = float(0.0)
+            if j < params.fluid_count:
+                dp = pressure[j] - pi
+            else:
+                wn = wall_normal[j - params.fluid_count]
+                dp = wall_ghost_offset(xi, ui, grad_prev, xj, wn, rho0, dt, two_sided, g_mag)
+            g += params.volume * dp * cubic_grad(rij, r, params.support, params.kernel_norm)
+            k += stride
+        if wp.static(rows):
+            g = wp.tile_extract(wp.tile_sum(wp.tile(g, preserve_type=True)), 0)
+        if lane == 0:
+            grad_p = particle_renorm[i] * g
+            particle_pressure_grad[i] = grad_p
+            particle_v[i] = ui - (dt / rho0) * grad_p
+
+    return apply_pressure_correction
 
 
-@row_kernel(apply_pressure_correction_plain)
-@wp.kernel
-def apply_pressure_correction(
-    particle_x: wp.array(dtype=wp.vec3),
-    particle_v_star: wp.array(dtype=wp.vec3),
-    particle_renorm: wp.array(dtype=wp.mat33),
-    particle_free_surface: wp.array(dtype=wp.int32),
-    wall_normal: wp.array(dtype=wp.vec3),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    params: SphParams,
-    pressure: wp.array(dtype=float),
-    scalars: wp.array(dtype=wp.float64),
-    # outputs
-    particle_v: wp.array(dtype=wp.vec3),
-    particle_pressure_grad: wp.array(dtype=wp.vec3),
-):
-    # particle_pressure_grad holds the previous step's gradient on entry (for the wall ghosts).
-    # u^{n+1} = u* - dt / rho0 L_i sum_j V (p_j - p_i) grad W_ij  (renormalised, first-order consistent)
-    i, lane = wp.tid()
-    dt = float(scalars[DT])
-    xi = particle_x[i]
-    ui = particle_v_star[i]
-    pi = pressure[i]
-    rho0 = params.rest_density
-    two_sided = particle_free_surface[i] == 0
-    g_mag = wp.length(params.gravity)
-    grad_prev = particle_pressure_grad[i]
-    g = wp.vec3(0.0)
-    start = neighbor_start[i]
-    k = start + lane
-    end = start + neighbor_count[i]
-    while k < end:
-        j = neighbor_index[k]
-        xj = particle_x[j]
-        rij = xi - xj
-        r = wp.length(rij)
-        dp = float(0.0)
-        if j < params.fluid_count:
-            dp = pressure[j] - pi
-        else:
-            dp = wall_ghost_offset(
-                xi, ui, grad_prev, xj, wall_normal[j - params.fluid_count], rho0, dt, two_sided, g_mag
-            )
-        g += params.volume * dp * cubic_grad(rij, r, params.support, params.kernel_norm)
-        k += wp.block_dim()
-    g = wp.tile_extract(wp.tile_sum(wp.tile(g, preserve_type=True)), 0)
-    if lane == 0:
-        grad_p = particle_renorm[i] * g
-        particle_pressure_grad[i] = grad_p
-        particle_v[i] = ui - (dt / rho0) * grad_p
+apply_pressure_correction, apply_pressure_correction_plain = row_kernel_pair(
+    _make_apply_pressure_correction, "apply_pressure_correction"
+)
