@@ -200,6 +200,48 @@ def check_neighbor_capacity(
 # ctrl (int32): [loop condition, sweeps done, right-hand side is zero]; red (float32): [b.b, r.r]
 
 
+@wp.func
+def _norm(inner: float):
+    """The host path's _norm: sqrt(max(float(inner), 0)) in double."""
+    return wp.sqrt(wp.max(wp.float64(inner), wp.float64(0.0)))
+
+
+@wp.func
+def _check_residual(
+    red: wp.array(dtype=float),
+    tolerance: wp.float64,
+    max_iterations: int,
+    ctrl: wp.array(dtype=wp.int32),
+    rel: wp.array(dtype=wp.float64),
+):
+    """rel[0] = |r| / |b| from red [b.b, r.r]; go on (ctrl[0] = 1) while above tolerance and the count
+    ctrl[1] is below max_iterations (shared by Jacobi and CG)."""
+    rel[0] = _norm(red[1]) / _norm(red[0])
+    if rel[0] > tolerance and ctrl[1] < max_iterations:
+        ctrl[0] = 1
+    else:
+        ctrl[0] = 0
+
+
+@wp.func
+def _start_residual(
+    red: wp.array(dtype=float),
+    tolerance: wp.float64,
+    max_iterations: int,
+    ctrl: wp.array(dtype=wp.int32),
+    rel: wp.array(dtype=wp.float64),
+):
+    """Count 0, flag a zero right-hand side (ctrl[2]: no solve, p = 0), else the first residual check."""
+    ctrl[1] = 0
+    if _norm(red[0]) == wp.float64(0.0):
+        ctrl[0] = 0
+        ctrl[2] = 1
+        rel[0] = wp.float64(0.0)
+    else:
+        ctrl[2] = 0
+        _check_residual(red, tolerance, max_iterations, ctrl, rel)
+
+
 @wp.kernel
 def jacobi_start(
     red: wp.array(dtype=float),
@@ -209,21 +251,7 @@ def jacobi_start(
     ctrl: wp.array(dtype=wp.int32),
     rel: wp.array(dtype=wp.float64),
 ):
-    # the host path's _norm: sqrt(max(float(inner), 0)) in double, then the relative residual
-    zero = wp.float64(0.0)
-    b_norm = wp.sqrt(wp.max(wp.float64(red[0]), zero))
-    ctrl[1] = 0
-    if b_norm == zero:
-        ctrl[0] = 0
-        ctrl[2] = 1
-        rel[0] = zero
-        return
-    ctrl[2] = 0
-    rel[0] = wp.sqrt(wp.max(wp.float64(red[1]), zero)) / b_norm
-    if rel[0] > tolerance and max_iterations > 0:
-        ctrl[0] = 1
-    else:
-        ctrl[0] = 0
+    _start_residual(red, tolerance, max_iterations, ctrl, rel)
 
 
 @wp.kernel
@@ -253,13 +281,7 @@ def jacobi_check(
     ctrl: wp.array(dtype=wp.int32),
     rel: wp.array(dtype=wp.float64),
 ):
-    zero = wp.float64(0.0)
-    b_norm = wp.sqrt(wp.max(wp.float64(red[0]), zero))
-    rel[0] = wp.sqrt(wp.max(wp.float64(red[1]), zero)) / b_norm
-    if rel[0] > tolerance and ctrl[1] < max_iterations:
-        ctrl[0] = 1
-    else:
-        ctrl[0] = 0
+    _check_residual(red, tolerance, max_iterations, ctrl, rel)
 
 
 @wp.kernel
@@ -289,22 +311,9 @@ def cg_start(
     cg: wp.array(dtype=wp.float64),
     rel: wp.array(dtype=wp.float64),
 ):
-    zero = wp.float64(0.0)
-    b_norm = wp.sqrt(wp.max(wp.float64(red[0]), zero))
-    ctrl[1] = 0
     ctrl[3] = 0
     cg[2] = wp.float64(red[2])
-    if b_norm == zero:
-        ctrl[0] = 0
-        ctrl[2] = 1
-        rel[0] = zero
-        return
-    ctrl[2] = 0
-    rel[0] = wp.sqrt(wp.max(wp.float64(red[1]), zero)) / b_norm
-    if rel[0] > tolerance and max_iterations > 0:
-        ctrl[0] = 1
-    else:
-        ctrl[0] = 0
+    _start_residual(red, tolerance, max_iterations, ctrl, rel)
 
 
 @wp.kernel
@@ -329,13 +338,7 @@ def cg_check(
     if ctrl[3] != 0:
         return
     ctrl[1] = ctrl[1] + 1
-    zero = wp.float64(0.0)
-    b_norm = wp.sqrt(wp.max(wp.float64(red[0]), zero))
-    rel[0] = wp.sqrt(wp.max(wp.float64(red[1]), zero)) / b_norm
-    if rel[0] > tolerance and ctrl[1] < max_iterations:
-        ctrl[0] = 1
-    else:
-        ctrl[0] = 0
+    _check_residual(red, tolerance, max_iterations, ctrl, rel)
 
 
 @wp.kernel
