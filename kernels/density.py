@@ -10,6 +10,8 @@ wp.set_module_options({"enable_backward": False})
 
 
 def _make_compute_geometry(rows: bool):
+    row_wp = wp if rows else None  # the row form's 2D wp.tid() (see row_kernel_pair)
+
     def compute_geometry(
         particle_x: wp.array(dtype=wp.vec3),
         neighbor_start: wp.array(dtype=wp.int32),
@@ -23,7 +25,7 @@ def _make_compute_geometry(rows: bool):
         particle_renorm: wp.array(dtype=wp.mat33),
     ):
         if wp.static(rows):
-            i, lane = wp.tid()
+            i, lane = row_wp.tid()
             stride = wp.block_dim()
         else:
             i = wp.tid()

@@ -21,6 +21,8 @@ wp.set_module_options({"enable_backward": False})
 
 
 def _make_compute_free_surface(rows: bool):
+    row_wp = wp if rows else None  # the row form's 2D wp.tid() (see row_kernel_pair)
+
     def compute_free_surface(
         particle_x: wp.array(dtype=wp.vec3),
         particle_divergence: wp.array(dtype=float),
@@ -35,7 +37,7 @@ def _make_compute_free_surface(rows: bool):
         particle_free_surface: wp.array(dtype=wp.int32),
     ):
         if wp.static(rows):
-            i, lane = wp.tid()
+            i, lane = row_wp.tid()
             stride = wp.block_dim()
         else:
             i = wp.tid()

@@ -46,6 +46,11 @@ def row_kernel_pair(make, name: str):
     ``make(rows)`` returns the kernel's Python function; its ``if wp.static(rows):`` branches (resolved when
     the kernel is built, so the other form's code is never generated) take the particle and lane from
     ``wp.tid()``, stride by ``wp.block_dim()`` and add the lanes' parts with tile sums, or take one lane
-    and stride 1.  Returns ``(row, plain)``, the row kernel marked as :func:`row_kernel` of ``plain``."""
+    and stride 1.  Returns ``(row, plain)``, the row kernel marked as :func:`row_kernel` of ``plain``.
+
+    Warp infers a kernel's launch dimensionality from every ``wp.tid()`` unpacking in its source, dead
+    ``wp.static`` branches included: ``i, lane = wp.tid()`` would make the thread form 2D and cost it the
+    CPU's linear-index fast path (5-15 % slower passes, measured).  So the factory calls the row form's
+    ``tid`` through ``row_wp = wp if rows else None``, which names the warp module in the row form only."""
     plain = wp.kernel(make(False), name=f"{name}_plain")
     return row_kernel(plain)(wp.kernel(make(True), name=name)), plain

@@ -75,6 +75,8 @@ def ppe_coefficient(rij: wp.vec3, r: float, params: SphParams):
 
 
 def _make_compute_ppe_system(rows: bool):
+    row_wp = wp if rows else None  # the row form's 2D wp.tid() (see row_kernel_pair)
+
     def compute_ppe_system(
         particle_x: wp.array(dtype=wp.vec3),
         particle_v_star: wp.array(dtype=wp.vec3),
@@ -97,7 +99,7 @@ def _make_compute_ppe_system(rows: bool):
         ppe_coefficient_cache: wp.array(dtype=float),
     ):
         if wp.static(rows):
-            i, lane = wp.tid()
+            i, lane = row_wp.tid()
             stride = wp.block_dim()
         else:
             i = wp.tid()
@@ -180,6 +182,8 @@ compute_ppe_system, compute_ppe_system_plain = row_kernel_pair(_make_compute_ppe
 
 # The operator and the Jacobi sweep are the PPE's inner loop (20+ passes a step): row kernels (params.py).
 def _make_apply_ppe_operator(rows: bool):
+    row_wp = wp if rows else None  # the row form's 2D wp.tid() (see row_kernel_pair)
+
     def apply_ppe_operator(
         particle_x: wp.array(dtype=wp.vec3),
         particle_free_surface: wp.array(dtype=wp.int32),
@@ -192,7 +196,7 @@ def _make_apply_ppe_operator(rows: bool):
         result: wp.array(dtype=float),
     ):
         if wp.static(rows):
-            i, lane = wp.tid()
+            i, lane = row_wp.tid()
             stride = wp.block_dim()
         else:
             i = wp.tid()
@@ -232,6 +236,8 @@ apply_ppe_operator, apply_ppe_operator_plain = row_kernel_pair(_make_apply_ppe_o
 
 
 def _make_solve_jacobi_sweep(rows: bool):
+    row_wp = wp if rows else None  # the row form's 2D wp.tid() (see row_kernel_pair)
+
     def solve_jacobi_sweep(
         particle_x: wp.array(dtype=wp.vec3),
         particle_free_surface: wp.array(dtype=wp.int32),
@@ -247,7 +253,7 @@ def _make_solve_jacobi_sweep(rows: bool):
         pressure_out: wp.array(dtype=float),
     ):
         if wp.static(rows):
-            i, lane = wp.tid()
+            i, lane = row_wp.tid()
             stride = wp.block_dim()
         else:
             i = wp.tid()
@@ -424,6 +430,8 @@ def solve_cg_direction(
 
 
 def _make_apply_pressure_correction(rows: bool):
+    row_wp = wp if rows else None  # the row form's 2D wp.tid() (see row_kernel_pair)
+
     def apply_pressure_correction(
         particle_x: wp.array(dtype=wp.vec3),
         particle_v_star: wp.array(dtype=wp.vec3),
@@ -443,7 +451,7 @@ def _make_apply_pressure_correction(rows: bool):
         # particle_pressure_grad holds the previous step's gradient on entry (for the wall ghosts).
         # u^{n+1} = u* - dt / rho0 L_i sum_j V (p_j - p_i) grad W_ij  (renormalised, first-order consistent)
         if wp.static(rows):
-            i, lane = wp.tid()
+            i, lane = row_wp.tid()
             stride = wp.block_dim()
         else:
             i = wp.tid()

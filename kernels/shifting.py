@@ -13,6 +13,8 @@ wp.set_module_options({"enable_backward": False})
 
 
 def _make_apply_shifting(rows: bool):
+    row_wp = wp if rows else None  # the row form's 2D wp.tid() (see row_kernel_pair)
+
     def apply_shifting(
         particle_v: wp.array(dtype=wp.vec3),
         particle_color_grad: wp.array(dtype=wp.vec3),
@@ -27,7 +29,7 @@ def _make_apply_shifting(rows: bool):
         particle_x: wp.array(dtype=wp.vec3),
     ):
         if wp.static(rows):
-            i, lane = wp.tid()
+            i, lane = row_wp.tid()
             stride = wp.block_dim()
         else:
             i = wp.tid()

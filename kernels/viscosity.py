@@ -9,6 +9,8 @@ wp.set_module_options({"enable_backward": False})
 
 
 def _make_eval_viscosity_morris(rows: bool):
+    row_wp = wp if rows else None  # the row form's 2D wp.tid() (see row_kernel_pair)
+
     def eval_viscosity_morris(
         particle_x: wp.array(dtype=wp.vec3),
         particle_v: wp.array(dtype=wp.vec3),
@@ -21,7 +23,7 @@ def _make_eval_viscosity_morris(rows: bool):
     ):
         # a_i = sum_j m_j (mu_i + mu_j) / (rho_i rho_j) F_ij (u_i - u_j), with rho = rho0 (incompressible)
         if wp.static(rows):
-            i, lane = wp.tid()
+            i, lane = row_wp.tid()
             stride = wp.block_dim()
         else:
             i = wp.tid()
