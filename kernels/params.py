@@ -50,7 +50,7 @@ def row_kernel_pair(make, name: str):
 
     Warp infers a kernel's launch dimensionality from every ``wp.tid()`` unpacking in its source, dead
     ``wp.static`` branches included: ``i, lane = wp.tid()`` would make the thread form 2D and cost it the
-    CPU's linear-index fast path (5-15 % slower passes, measured).  So the factory calls the row form's
-    ``tid`` through ``row_wp = wp if rows else None``, which names the warp module in the row form only."""
+    CPU's linear-index fast path (passes 3-14 % slower at 1e4 particles, measured).  So the factory calls
+    the row form's ``tid`` through ``row_wp = wp if rows else None``, the warp module in the row form only."""
     plain = wp.kernel(make(False), name=f"{name}_plain")
     return row_kernel(plain)(wp.kernel(make(True), name=name)), plain

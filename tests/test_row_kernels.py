@@ -1,7 +1,8 @@
 """The row kernels and their thread-per-particle twins are built from one source (kernels/params.py,
 ``row_kernel_pair``): the row form is 2D (particle, lane), its ``_plain`` twin stays 1D.  A 2D ``_plain``
-kernel gives the same results but loses the CPU's linear-index fast path (5-15 % slower passes measured on
-the project's 2-core Xeon), and nothing else would notice.  (Row and thread results: test_speed_parity.)"""
+kernel gives the same results but loses the CPU's linear-index fast path (passes 3-14 % slower at 1e4
+particles on the project's 2-core Xeon), and nothing else would notice.  (Row = thread results:
+test_speed_parity.)"""
 
 from __future__ import annotations
 
