@@ -40,7 +40,7 @@ from .kernels import step as stk
 from .model import Model, State
 from .neighbors import NeighborList
 from .pressure_solvers import PressureOperator, SolveResult, launch_rows, make_pressure_solver
-from .terms import StepContext, active_terms
+from .terms import StepContext, accumulate_accelerations, active_terms
 
 
 class SimulationError(RuntimeError):
@@ -251,26 +251,14 @@ class Solver:
             [state_out.particle_free_surface],
         )
 
-        if self.has_gravity:
-            self._launch(ik.apply_gravity, n, [p], [self.acc])
-        else:
-            self._launch(ik.clear_vec3, n, [], [self.acc])
-        ctx = StepContext(
-            model,
-            state_in,
-            nb,
-            self.acc,
-            lambda k, d, i, o: self._launch(k, d, i, o),
-            {
-                "free_surface": state_out.particle_free_surface,
-                "density": state_out.particle_density,
-                "color_grad": self.color_grad,
-            },
+        buffers = {
+            "free_surface": state_out.particle_free_surface,
+            "density": state_out.particle_density,
+            "color_grad": self.color_grad,
+        }
+        ctx = accumulate_accelerations(
+            self._launch, model, state_in, nb, self.acc, self.terms, buffers, self.has_gravity
         )
-        for term in self.terms:
-            term.prepare(ctx)
-        for term in self.terms:
-            term.apply(ctx)
 
         self.maxima.zero_()
         self._launch(

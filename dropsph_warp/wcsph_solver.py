@@ -37,7 +37,7 @@ from .pressure_solvers import launch_rows
 from .sampling import sample_fluid_body
 from .solver import SimulationError, StepInfo
 from .spec import SceneSpec
-from .terms import StepContext, active_terms
+from .terms import accumulate_accelerations, active_terms
 
 
 @dataclass(frozen=True)
@@ -253,26 +253,14 @@ class WcsphSolver:
             ],
             [state_out.particle_free_surface],
         )
-        if self.has_gravity:
-            self._launch(ik.apply_gravity, n, [p], [self.acc])
-        else:
-            self._launch(ik.clear_vec3, n, [], [self.acc])
-        ctx = StepContext(
-            model,
-            state_in,
-            nb,
-            self.acc,
-            lambda k, d, i, o: self._launch(k, d, i, o),
-            {
-                "free_surface": state_out.particle_free_surface,
-                "density": self.summation_density,
-                "color_grad": self.color_grad,
-            },
+        buffers = {
+            "free_surface": state_out.particle_free_surface,
+            "density": self.summation_density,
+            "color_grad": self.color_grad,
+        }
+        ctx = accumulate_accelerations(
+            self._launch, model, state_in, nb, self.acc, self.terms, buffers, self.has_gravity
         )
-        for term in self.terms:
-            term.prepare(ctx)
-        for term in self.terms:
-            term.apply(ctx)
 
         self.maxima.zero_()
         self.counters.zero_()

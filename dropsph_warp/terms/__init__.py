@@ -1,6 +1,6 @@
 """Non-pressure force terms. Each is built only when the scene needs it (see :func:`active_terms`)."""
 
-from .base import StepContext, Term
+from .base import StepContext, Term, accumulate_accelerations
 from .surface_tension import SurfaceTensionAkinci2013, SurfaceTensionLaplacePressure
 from .viscosity import ViscosityMorris1997
 from .wetting import ContactForceBreinlinger2013
@@ -20,6 +20,7 @@ def active_terms(spec) -> list[type[Term]]:
 
 __all__ = [
     "StepContext",
+    "accumulate_accelerations",
     "Term",
     "TERM_TYPES",
     "active_terms",

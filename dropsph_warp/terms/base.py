@@ -7,6 +7,8 @@ from typing import Any, ClassVar
 
 import warp as wp
 
+from ..kernels import integrate as ik
+
 
 @dataclass
 class StepContext:
@@ -43,3 +45,20 @@ class Term:
     def dt_limit(self) -> float:
         """Largest stable time step this term allows [s] (inf if none)."""
         return float("inf")
+
+
+def accumulate_accelerations(launch, model, state, neighbors, acc, terms, buffers, has_gravity: bool) -> StepContext:
+    """Non-pressure accelerations of one step into ``acc`` [m/s^2]: gravity (or zero), then every term's
+    prepare() and, after all of them, every term's apply() (a wetting term rewrites the normals that the
+    surface tension's apply() reads). Shared by the ISPH and WCSPH solvers; returns the step's context."""
+    n = model.fluid_count
+    if has_gravity:
+        launch(ik.apply_gravity, n, [model.params], [acc])
+    else:
+        launch(ik.clear_vec3, n, [], [acc])
+    ctx = StepContext(model, state, neighbors, acc, launch, buffers)
+    for term in terms:
+        term.prepare(ctx)
+    for term in terms:
+        term.apply(ctx)
+    return ctx
