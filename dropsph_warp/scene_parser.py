@@ -814,6 +814,7 @@ class _Parser:
         self._check_names("solid", solids)
         self._check_solids(domain, solids)
         self._check_fluids(domain, numerics, fluids, solids)
+        self._check_akinci_weight(physics, numerics)
 
         spec = SceneSpec(
             name=scene["name"],
@@ -837,6 +838,25 @@ class _Parser:
         return spec
 
     # ---- cross checks ------------------------------------------------------------------------------------------
+    def _check_akinci_weight(self, physics: PhysicsSpec, numerics: NumericsSpec) -> None:
+        """Akinci's K exists only while cohesion outweighs the curvature term on the lattice (K = 1 / sigma per
+        gamma > 0); the admissible weight depends on h / dx, the dimension and the zero-virial core."""
+        if physics.surface_tension <= 0.0 or physics.surface_tension_model != "akinci2013":
+            return
+        from .surface_tension_scale import max_curvature_weight
+
+        dx, zv = numerics.particle_spacing, numerics.zero_virial_cohesion
+        w_max = max_curvature_weight(dx, numerics.support_ratio * dx, self.dim, physics.density, zv)
+        if not numerics.curvature_weight < w_max:
+            self.fail(
+                ("numerics", "curvature_weight"),
+                f"is {_g(numerics.curvature_weight)}; it must be below {w_max:.3g} with the Akinci model at "
+                f"support_ratio {_g(numerics.support_ratio)} in {self.dim}D (zero_virial_cohesion = "
+                f"{str(zv).lower()}): above it the curvature term outweighs cohesion and no K makes sigma the "
+                "physical surface tension",
+                related=self.keys("physics.surface_tension_model", "numerics.support_ratio"),
+            )
+
     def _check_names(self, section: str, bodies: list) -> None:
         seen: dict[str, int] = {}
         for i, b in enumerate(bodies):

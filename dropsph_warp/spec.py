@@ -90,7 +90,7 @@ class PhysicsSpec:
     gravity: Vec3 = (0.0, -9.81, 0.0)
     surface_tension: float = 0.0
     wetting: str = "none"
-    surface_tension_model: str = "akinci2013"
+    surface_tension_model: str = "laplace_pressure"
 
 
 @dataclass(frozen=True)

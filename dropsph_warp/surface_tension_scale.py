@@ -56,6 +56,29 @@ def cohesion_kernel(r: np.ndarray, h: float, dimension: int) -> np.ndarray:
     return cohesion_norm(h, dimension) * c
 
 
+def _radial_integral(f, h: float, dimension: int, n: int = 20001) -> float:
+    """int f(r) dV over the ball of radius h in 2D (2 pi r dr) or 3D (4 pi r^2 dr), trapezoid rule."""
+    r = np.linspace(0.0, h, n)
+    shell = 2.0 * math.pi * r if dimension == 2 else 4.0 * math.pi * r**2
+    y = f(r) * shell
+    return float(np.sum((y[1:] + y[:-1]) * 0.5 * np.diff(r)))
+
+
+def adhesion_kernel_shape(r: np.ndarray, h: float) -> np.ndarray:
+    """Akinci 2013 adhesion kernel before normalisation, (-4 r^2 / h + 6 r - 2 h)^(1/4) on h/2 < r <= h [m^(1/4)]."""
+    r = np.asarray(r, dtype=np.float64)
+    inside = (r > 0.5 * h) & (r <= h)
+    return np.where(inside, np.maximum(-4.0 * r**2 / h + 6.0 * r - 2.0 * h, 0.0) ** 0.25, 0.0)
+
+
+def adhesion_norm(support: float, dimension: int) -> float:
+    """Normalisation of Akinci's adhesion kernel A: its integral equals that of the cohesion kernel C (the 3D
+    volume integral, also in 2D, as for C), so an adhesion beta = 1 pulls like the liquid's own cohesion.
+    (Akinci et al. write 0.007 / h^3.25 in their graphics units.)"""
+    target = _radial_integral(lambda r: cohesion_kernel(r, support, 3), support, 3)
+    return target / _radial_integral(lambda r: adhesion_kernel_shape(r, support), support, dimension)
+
+
 REPULSION_SUPPORT_FRACTION = 0.6  # h_r / h of the repulsive core
 
 
@@ -216,6 +239,19 @@ def kirkwood_buff_sigma_per_gamma(spacing: float, support: float, dimension: int
         r = np.linalg.norm(below, axis=1)
         total += np.sum(np.interp(r, s, tail, right=0.0))
     return mass**2 * total / (2.0 * spacing ** (dimension - 1))
+
+
+@functools.lru_cache(maxsize=32)
+def max_curvature_weight(
+    spacing: float, support: float, dimension: int, rest_density: float, zero_virial: bool = True
+) -> float:
+    """Largest weight of Akinci's curvature term for which K exists (cohesion outweighs curvature on the
+    lattice; the Laplace sigma per gamma is linear in the weight); inf where the curvature term adds to it."""
+    radius = 16.0 if dimension == 2 else 12.0
+    lam = repulsion_lambda(spacing, support, dimension) if zero_virial else 0.0
+    coh = laplace_sigma_per_gamma(spacing, support, dimension, rest_density, radius, 0.0, repulsion=lam)
+    one = laplace_sigma_per_gamma(spacing, support, dimension, rest_density, radius, 1.0, repulsion=lam)
+    return coh / (coh - one) if one < coh else math.inf
 
 
 @functools.lru_cache(maxsize=32)

@@ -12,7 +12,9 @@
   theta_dyn) per unit contact-line length along t, with theta_dyn from a least-squares line s(z) through
   the free-surface particles within three spacings of the wall near the contact-line particle, and one
   contact-line particle per spacing of line (force x dx in 3D, per unit depth in 2D).
-- Akinci 2013 adhesion (optional, per solid beta): a_i = -beta sum_k Psi_k A(r_ik) r_hat_ik.
+- Akinci 2013 adhesion (optional, per solid beta): a_i = -gamma sum_k beta_k Psi_k A(r_ik) r_hat_ik, with
+  gamma = K_coh sigma and A normalised like the cohesion kernel C (equal volume integrals), so beta = 1
+  attracts the liquid to the wall as strongly as the liquid's own cohesion (``eval_adhesion_akinci``).
 """
 
 import warp as wp
@@ -192,3 +194,44 @@ def spread_contact_force(
             if contact_wall[i] >= 0:
                 f += cubic_w(wp.length(xj - particle_x[i]), params.support, params.kernel_norm) * contact_force[i]
     particle_acc[j] = particle_acc[j] + f / params.mass
+
+
+@wp.func
+def adhesion_a(r: float, h: float, norm: float):
+    """Akinci et al. 2013 adhesion kernel A(r) = norm (-4 r^2 / h + 6 r - 2 h)^(1/4) on h/2 < r <= h, else 0."""
+    if r > h or r <= 0.5 * h:
+        return 0.0
+    return norm * wp.pow(wp.max(-4.0 * r * r / h + 6.0 * r - 2.0 * h, 0.0), 0.25)
+
+
+@wp.kernel
+def eval_adhesion_akinci(
+    particle_x: wp.array(dtype=wp.vec3),
+    wall_solid: wp.array(dtype=wp.int32),
+    solid_adhesion: wp.array(dtype=float),
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    params: SphParams,
+    gamma: float,
+    adhesion_norm: float,
+    # outputs
+    particle_acc: wp.array(dtype=wp.vec3),
+):
+    # a_i = -gamma sum_k beta_k Psi_k A(r_ik) r_hat_ik over wall particles k; Psi_k = rho0 dx^d = m on the
+    # regular wall lattice (Akinci, Ihmsen et al. 2012 boundary volume)
+    i = wp.tid()
+    xi = particle_x[i]
+    h = params.support
+    acc = wp.vec3(0.0)
+    start = neighbor_start[i]
+    for k in range(start, start + neighbor_count[i]):
+        j = neighbor_index[k]
+        if j >= params.fluid_count:
+            beta = solid_adhesion[wall_solid[j - params.fluid_count]]
+            if beta > 0.0:
+                rij = xi - particle_x[j]
+                r = wp.length(rij)
+                if r > 1.0e-9 * h:
+                    acc -= (beta * params.mass * adhesion_a(r, h, adhesion_norm) / r) * rij
+    particle_acc[i] = particle_acc[i] + gamma * acc

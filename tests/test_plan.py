@@ -9,7 +9,12 @@ from conftest import load_scene
 
 from dropsph_warp import Simulation
 from dropsph_warp.plan import describe_plan, planned_kernels
-from dropsph_warp.terms import ContactForceBreinlinger2013, SurfaceTensionAkinci2013, SurfaceTensionLaplacePressure
+from dropsph_warp.terms import (
+    AdhesionAkinci2013,
+    ContactForceBreinlinger2013,
+    SurfaceTensionAkinci2013,
+    SurfaceTensionLaplacePressure,
+)
 
 SMALL = ["numerics.particle_spacing=5e-4", "output.frames=1"]
 SIGMA = ["physics.surface_tension=0.072", 'physics.surface_tension_model="laplace_pressure"']
@@ -18,6 +23,7 @@ NO_SOLIDS = "<no solids>"  # the default scene without its plate
 LAPLACE = set(SurfaceTensionLaplacePressure.kernel_names)
 AKINCI = set(SurfaceTensionAkinci2013.kernel_names) - LAPLACE
 CONTACT = set(ContactForceBreinlinger2013.kernel_names)
+ADHESION = set(AdhesionAkinci2013.kernel_names)
 
 CASES = {
     "default": (
@@ -31,8 +37,10 @@ CASES = {
     "no_shifting": (["numerics.shifting=0.0"], set(), {"apply_shifting"}),
     "jacobi": (['numerics.pressure_solver="jacobi"'], {"solve_jacobi_sweep"}, {"solve_cg_step", "solve_cg_direction"}),
     # sigma = 0: no normals, no cohesion, no curvature, no triple line
-    "sigma_zero": ([], {"integrate_positions"}, LAPLACE | AKINCI | CONTACT),
-    "laplace_no_wetting": (SIGMA, LAPLACE, AKINCI | CONTACT),
+    "sigma_zero": ([], {"integrate_positions"}, LAPLACE | AKINCI | CONTACT | ADHESION),
+    "laplace_no_wetting": (SIGMA, LAPLACE, AKINCI | CONTACT | ADHESION),
+    # Akinci adhesion: only where a solid asks for it, with or without a wetting model
+    "adhesion": ([*SIGMA, "solid.0.adhesion=0.5"], LAPLACE | ADHESION, AKINCI | CONTACT),
     "laplace_wetting": (WETTING, LAPLACE | CONTACT, AKINCI),
     # no solids: no wall guard in the position update, no triple-line pass even with wetting asked for
     "no_solids": ([*WETTING, NO_SOLIDS], {"advect_positions"} | LAPLACE, {"integrate_positions"} | CONTACT),

@@ -400,3 +400,16 @@ def test_boolean_key_accepts_only_booleans(tmp_path):
     assert parse_scene(scene).numerics.zero_virial_cohesion is True
     with pytest.raises(SceneError, match=r"numerics.zero_virial_cohesion = 1: must be a boolean .* not an integer"):
         parse_scene(scene, ["numerics.zero_virial_cohesion=1"])
+
+
+SCENES = Path(__file__).resolve().parents[1] / "scenes"
+
+
+def test_akinci_curvature_weight_beyond_the_lattice_bound_is_a_scene_error():
+    sigma = ["physics.surface_tension=0.07", 'physics.surface_tension_model="akinci2013"']
+    with pytest.raises(SceneError, match=r"numerics\.curvature_weight: is 1; it must be below 0\.11\d* .* 3D"):
+        parse_scene(SCENES / "droplet_on_plate.toml", sigma)
+    spec = parse_scene(SCENES / "droplet_on_plate.toml", [*sigma, "numerics.curvature_weight=0.1"])
+    assert spec.numerics.curvature_weight == 0.1
+    # the default model is the validated Laplace-pressure one, which has no such bound
+    assert parse_scene(SCENES / "droplet_on_plate.toml", sigma[:1]).physics.surface_tension_model == "laplace_pressure"

@@ -3,13 +3,14 @@
 from .base import StepContext, Term, accumulate_accelerations
 from .surface_tension import SurfaceTensionAkinci2013, SurfaceTensionLaplacePressure
 from .viscosity import ViscosityMorris1997
-from .wetting import ContactForceBreinlinger2013
+from .wetting import AdhesionAkinci2013, ContactForceBreinlinger2013
 
 TERM_TYPES: tuple[type[Term], ...] = (
     ViscosityMorris1997,
     SurfaceTensionAkinci2013,
     SurfaceTensionLaplacePressure,
     ContactForceBreinlinger2013,
+    AdhesionAkinci2013,
 )
 
 
@@ -27,4 +28,6 @@ __all__ = [
     "ViscosityMorris1997",
     "SurfaceTensionAkinci2013",
     "SurfaceTensionLaplacePressure",
+    "ContactForceBreinlinger2013",
+    "AdhesionAkinci2013",
 ]

@@ -1,4 +1,5 @@
-"""Wetting: Breinlinger et al. 2013 contact force at the triple line, with Brackbill wall-adhesion normals."""
+"""Wetting: Breinlinger et al. 2013 contact force at the triple line, with Brackbill wall-adhesion normals;
+Akinci et al. 2013 adhesion to solids."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import numpy as np
 import warp as wp
 
 from ..kernels import wetting as wk
+from ..surface_tension_scale import adhesion_norm, surface_tension_scale
 from .base import StepContext, Term
 
 
@@ -94,5 +96,54 @@ class ContactForceBreinlinger2013(Term):
             wk.spread_contact_force,
             m.fluid_count,
             [ctx.state.particle_x, self.contact_wall, self.contact_force, nb.start, nb.count, nb.index, m.params],
+            [ctx.particle_acc],
+        )
+
+
+def solid_adhesions(spec) -> np.ndarray:
+    """Akinci adhesion beta of each solid [-], at least one entry."""
+    return np.asarray([s.adhesion for s in spec.solids] or [0.0], dtype=np.float32)
+
+
+class AdhesionAkinci2013(Term):
+    """a_i = -K_coh sigma sum_k beta_k Psi_k A(r_ik) r_hat_ik over wall particles k (Akinci 2013 adhesion), with A
+    normalised like the cohesion kernel and K_coh the lattice K of cohesion alone, so beta = 1 pulls the liquid
+    to the wall like its own cohesion. On where sigma > 0 and some solid has adhesion > 0; works with either
+    surface-tension model and beside any wetting model."""
+
+    name = "adhesion_akinci2013"
+    citation = "Akinci, Akinci & Teschner 2013, ACM TOG 32(6):182, eq. 7 (adhesion kernel A)"
+    kernel_names = ("eval_adhesion_akinci",)
+
+    @classmethod
+    def enabled(cls, spec) -> bool:
+        return spec.physics.surface_tension > 0.0 and any(s.adhesion > 0.0 for s in spec.solids)
+
+    def __init__(self, model):
+        super().__init__(model)
+        spec = model.spec
+        dx, h, dim = spec.numerics.particle_spacing, spec.support_radius, spec.dimension
+        scale = surface_tension_scale(dx, h, dim, spec.physics.density, 0.0, spec.numerics.zero_virial_cohesion)
+        self.gamma = scale.K * spec.physics.surface_tension
+        self.adhesion_norm = adhesion_norm(h, dim)
+        self.adhesions = wp.array(solid_adhesions(spec), dtype=float, device=model.device)
+
+    def apply(self, ctx: StepContext) -> None:
+        m = self.model
+        nb = ctx.neighbors
+        ctx.launch(
+            wk.eval_adhesion_akinci,
+            m.fluid_count,
+            [
+                ctx.state.particle_x,
+                m.wall_solid,
+                self.adhesions,
+                nb.start,
+                nb.count,
+                nb.index,
+                m.params,
+                self.gamma,
+                self.adhesion_norm,
+            ],
             [ctx.particle_acc],
         )
