@@ -226,7 +226,7 @@ _PHYSICS = {
     "viscosity": _Field(_Num("a number >= 0 of Pa s", ge=0.0)),
     "gravity": _Field(_Vec("the gravitational acceleration [m/s^2]")),
     "surface_tension": _Field(_Num("a number >= 0 of N/m", ge=0.0)),
-    "wetting": _Field(_Str("one of", choices=("none", "contact_force"))),
+    "wetting": _Field(_Str("one of", choices=("none", "contact_force", "contact_angle"))),
     "surface_tension_model": _Field(_Str("one of", choices=("akinci2013", "laplace_pressure"))),
 }
 _UNIT = "a number in (0, 1]"
@@ -815,6 +815,7 @@ class _Parser:
         self._check_solids(domain, solids)
         self._check_fluids(domain, numerics, fluids, solids)
         self._check_akinci_weight(physics, numerics)
+        self._check_wetting_model(physics)
 
         spec = SceneSpec(
             name=scene["name"],
@@ -838,6 +839,15 @@ class _Parser:
         return spec
 
     # ---- cross checks ------------------------------------------------------------------------------------------
+    def _check_wetting_model(self, physics: PhysicsSpec) -> None:
+        if physics.wetting == "contact_angle" and physics.surface_tension_model != "laplace_pressure":
+            self.fail(
+                ("physics", "wetting"),
+                'needs physics.surface_tension_model = "laplace_pressure": the wall images act on the curvature '
+                "that becomes the free-surface pressure",
+                related=self.keys("physics.surface_tension_model"),
+            )
+
     def _check_akinci_weight(self, physics: PhysicsSpec, numerics: NumericsSpec) -> None:
         """Akinci's K exists only while cohesion outweighs the curvature term on the lattice (K = 1 / sigma per
         gamma > 0); the admissible weight depends on h / dx, the dimension and the zero-virial core."""

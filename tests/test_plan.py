@@ -11,6 +11,7 @@ from dropsph_warp import Simulation
 from dropsph_warp.plan import describe_plan, planned_kernels
 from dropsph_warp.terms import (
     AdhesionAkinci2013,
+    ContactAngleWallImages,
     ContactForceBreinlinger2013,
     SurfaceTensionAkinci2013,
     SurfaceTensionLaplacePressure,
@@ -24,6 +25,7 @@ LAPLACE = set(SurfaceTensionLaplacePressure.kernel_names)
 AKINCI = set(SurfaceTensionAkinci2013.kernel_names) - LAPLACE
 CONTACT = set(ContactForceBreinlinger2013.kernel_names)
 ADHESION = set(AdhesionAkinci2013.kernel_names)
+IMAGES = set(ContactAngleWallImages.kernel_names)
 
 CASES = {
     "default": (
@@ -41,7 +43,8 @@ CASES = {
     "laplace_no_wetting": (SIGMA, LAPLACE, AKINCI | CONTACT | ADHESION),
     # Akinci adhesion: only where a solid asks for it, with or without a wetting model
     "adhesion": ([*SIGMA, "solid.0.adhesion=0.5"], LAPLACE | ADHESION, AKINCI | CONTACT),
-    "laplace_wetting": (WETTING, LAPLACE | CONTACT, AKINCI),
+    "laplace_wetting": (WETTING, LAPLACE | CONTACT, AKINCI | IMAGES),
+    "contact_angle": ([*SIGMA, 'physics.wetting="contact_angle"'], LAPLACE | IMAGES, AKINCI | CONTACT),
     # no solids: no wall guard in the position update, no triple-line pass even with wetting asked for
     "no_solids": ([*WETTING, NO_SOLIDS], {"advect_positions"} | LAPLACE, {"integrate_positions"} | CONTACT),
 }

@@ -3,13 +3,14 @@
 from .base import StepContext, Term, accumulate_accelerations
 from .surface_tension import SurfaceTensionAkinci2013, SurfaceTensionLaplacePressure
 from .viscosity import ViscosityMorris1997
-from .wetting import AdhesionAkinci2013, ContactForceBreinlinger2013
+from .wetting import AdhesionAkinci2013, ContactAngleWallImages, ContactForceBreinlinger2013
 
 TERM_TYPES: tuple[type[Term], ...] = (
     ViscosityMorris1997,
     SurfaceTensionAkinci2013,
     SurfaceTensionLaplacePressure,
     ContactForceBreinlinger2013,
+    ContactAngleWallImages,
     AdhesionAkinci2013,
 )
 
@@ -30,4 +31,5 @@ __all__ = [
     "SurfaceTensionLaplacePressure",
     "ContactForceBreinlinger2013",
     "AdhesionAkinci2013",
+    "ContactAngleWallImages",
 ]

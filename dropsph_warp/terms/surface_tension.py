@@ -8,6 +8,7 @@ import numpy as np
 import warp as wp
 
 from ..kernels import surface_tension as stk
+from ..kernels import wall_images as wik
 from ..kernels.sph_kernels import cubic_norm
 from ..surface_tension_scale import REPULSION_SUPPORT_FRACTION, cohesion_norm, surface_tension_scale
 from .base import StepContext, Term
@@ -78,6 +79,23 @@ class SurfaceTensionLaplacePressure(Term):
             ],
             [self.raw_pressure],
         )
+        planes = ctx.buffers.get("wall_planes")  # set by ContactAngleWallImages.prepare
+        if planes is not None:
+            ctx.launch(
+                wik.mirrored_surface_curvature,
+                n,
+                [
+                    ctx.state.particle_x,
+                    self.normals,
+                    ctx.buffers["free_surface"],
+                    *planes,
+                    *lists,
+                    m.params,
+                    0.5,
+                    m.spec.physics.surface_tension,
+                ],
+                [self.raw_pressure],
+            )
         ctx.launch(
             stk.smooth_surface_pressure,
             n,

@@ -1,5 +1,5 @@
-"""Wetting: Breinlinger et al. 2013 contact force at the triple line, with Brackbill wall-adhesion normals;
-Akinci et al. 2013 adhesion to solids."""
+"""Wetting: Breinlinger et al. 2013 contact force at the triple line, with Brackbill wall-adhesion normals; the
+contact angle by wall images of the colour field; Akinci et al. 2013 adhesion to solids."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import math
 import numpy as np
 import warp as wp
 
+from ..kernels import wall_images as wik
 from ..kernels import wetting as wk
 from ..surface_tension_scale import adhesion_norm, surface_tension_scale
 from .base import StepContext, Term
@@ -147,3 +148,58 @@ class AdhesionAkinci2013(Term):
             ],
             [ctx.particle_acc],
         )
+
+
+class ContactAngleWallImages(Term):
+    """Contact angle as a boundary condition of the curvature: the liquid's colour-field normals and
+    curvature near a solid include the liquid's images in the local wall plane, the image normals turned
+    so that a surface meeting the wall at the solid's theta_eq continues smoothly (kernels/wall_images.py).
+    No body force: the angle acts through the Laplace-pressure Dirichlet values of the PPE. On with
+    physics.wetting = "contact_angle", sigma > 0, surface_tension_model = "laplace_pressure" and a solid."""
+
+    name = "contact_angle_wall_images"
+    citation = "Brackbill, Kothe & Zemach 1992 wall adhesion, as wall images of the colour field"
+    kernel_names = ("find_wall_planes", "add_wall_image_normals", "mirrored_surface_curvature")
+
+    @classmethod
+    def enabled(cls, spec) -> bool:
+        p = spec.physics
+        return (
+            p.wetting == "contact_angle"
+            and p.surface_tension > 0.0
+            and p.surface_tension_model == "laplace_pressure"
+            and bool(spec.solids)
+        )
+
+    def __init__(self, model):
+        super().__init__(model)
+        self.cosines = wp.array(solid_cosines(model.spec), dtype=float, device=model.device)
+        self.plane_normal = None
+
+    def prepare(self, ctx: StepContext) -> None:
+        """Wall planes, then the image part of the normals the surface-tension term computed."""
+        m = self.model
+        n = m.fluid_count
+        if self.plane_normal is None or self.plane_normal.shape[0] != n:
+            self.plane_normal = wp.zeros(n, dtype=wp.vec3, device=m.device)
+            self.plane_offset = wp.zeros(n, dtype=float, device=m.device)
+            self.plane_cos = wp.zeros(n, dtype=float, device=m.device)
+        nb = ctx.neighbors
+        lists = [nb.start, nb.count, nb.index]
+        planes = [self.plane_normal, self.plane_offset, self.plane_cos]
+        ctx.launch(
+            wik.find_wall_planes,
+            n,
+            [ctx.state.particle_x, m.wall_normal, m.wall_depth, m.wall_solid, self.cosines, *lists, m.params],
+            planes,
+        )
+        ctx.launch(
+            wik.add_wall_image_normals,
+            n,
+            [ctx.state.particle_x, ctx.buffers["density"], self.plane_normal, self.plane_offset, *lists, m.params],
+            [ctx.buffers["normal"]],
+        )
+        ctx.buffers["wall_planes"] = planes
+
+    def apply(self, ctx: StepContext) -> None:
+        """Nothing: SurfaceTensionLaplacePressure.apply launches mirrored_surface_curvature with the planes."""
