@@ -53,13 +53,15 @@ def impact_overrides(we: float, re: float, r_over_dx: float) -> list[str]:
     ]
 
 
-def impact(we: float, re: float, r_over_dx: float, device: str | None, t_end_over_tc: float = 3.0) -> dict:
+def impact(
+    we: float, re: float, r_over_dx: float, device: str | None, t_end_over_tc: float = 3.0, extra: tuple = ()
+) -> dict:
     """Run one impact and return beta_max, the correlation band and run statistics."""
     from dropsph_warp import Simulation
     from dropsph_warp.metrics import beta_max_correlations, spread_diameter
 
     sim = Simulation.from_scene(
-        SCENES / "droplet_on_plate.toml", device=device, overrides=impact_overrides(we, re, r_over_dx)
+        SCENES / "droplet_on_plate.toml", device=device, overrides=[*impact_overrides(we, re, r_over_dx), *extra]
     )
     dx = sim.spec.numerics.particle_spacing
     t_end = t_end_over_tc * DIAMETER / SPEED
@@ -109,6 +111,7 @@ def main(argv=None) -> int:
     ap.add_argument("--r-over-dx", type=float, nargs="+", default=[8.0])
     ap.add_argument("--cases", nargs="+", default=[f"{w:g}:{r:g}" for w, r in DEFAULT_CASES], help="We:Re pairs")
     ap.add_argument("--tag", default=None, help="results file suffix (default: the device kind)")
+    ap.add_argument("--set", dest="extra", nargs="*", default=[], help="further scene overrides (key=value)")
     args = ap.parse_args(argv)
     import warp as wp
 
@@ -119,7 +122,7 @@ def main(argv=None) -> int:
     for r_over_dx in args.r_over_dx:
         for case in args.cases:
             we, re = (float(v) for v in case.split(":"))
-            row = impact(we, re, r_over_dx, device)
+            row = impact(we, re, r_over_dx, device, extra=tuple(args.extra))
             rows.append(row)
             print(
                 f"We={we:g} Re={re:g} R/dx={r_over_dx:g}: beta_max={row['beta_max']:.3f} "
@@ -130,11 +133,27 @@ def main(argv=None) -> int:
     for r_over_dx in args.r_over_dx:
         betas = [r["beta_max"] for r in rows if r["R_over_dx"] == r_over_dx]
         print(f"R/dx={r_over_dx:g}: beta_max increasing with We: {all(np.diff(betas) > 0)}")
-    cols = ["We", "Re", "K_splash", "R_over_dx", "particles", "beta_max", "band_min", "band_max", "in_band",
-            "t_beta_max_ms", "lost_particles", "steps", "ppe_iterations_mean", "wall_s"]
+    cols = [
+        "We",
+        "Re",
+        "K_splash",
+        "R_over_dx",
+        "particles",
+        "beta_max",
+        "band_min",
+        "band_max",
+        "in_band",
+        "t_beta_max_ms",
+        "lost_particles",
+        "steps",
+        "ppe_iterations_mean",
+        "wall_s",
+    ]
     print(markdown_table(rows, cols))
     tag = args.tag or ("cuda" if wp.get_device(device).is_cuda else "cpu")
-    out = write_json(RESULTS / f"impact_{tag}.json", {"device": device_name(device), "runs": rows})
+    out = write_json(
+        RESULTS / f"impact_{tag}.json", {"device": device_name(device), "overrides": args.extra, "runs": rows}
+    )
     print(f"wrote {out}")
     return 0
 
