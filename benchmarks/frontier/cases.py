@@ -207,9 +207,11 @@ def oscillation(config: Config, level: float, device: str, dim: int = 2) -> dict
 
 # -- sessile drop -------------------------------------------------------------------------------------------
 def sessile(config: Config, level: float, device: str, dim: int = 2) -> dict:
-    """2D drop R0 = 2 mm touching a plate with theta_eq = 60 deg, no gravity, 2 tau_c; the contact angle of the
+    """2D drop R0 = 2 mm on a plate with theta_eq = 60 deg (sessile_2d.toml: half-disk start, wall-image contact
+    angle), no gravity, 2 tau_c; the contact angle of the
     largest wall-touching droplet (circle fit, else the height/base estimate; a drop that left the plate counts
-    as 180 deg) against theta_eq.  Wetting (contact_force) is still being fixed: this measures the current code."""
+    as 180 deg) against theta_eq.  This advancing case is one the wall images reach (README "Wetting"); 2 tau_c is
+    short of the ~9 tau_c the wetting benchmark averages over."""
     from dropsph_warp.metrics import connected_components, contact_angle_cap, contact_angle_fit, wall_heights
 
     dx = SESSILE_R0 / level

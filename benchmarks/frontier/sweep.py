@@ -70,7 +70,7 @@ PLANS = {
     },
 }
 # run order of the cases, for the levels and again for the variants: a budget cut loses the last ones (the
-# impact carries the ISPH-vs-WCSPH target; the sessile case waits for the wetting fix)
+# impact carries the ISPH-vs-WCSPH target; the sessile case reaches theta_eq only where its line advances)
 PRIORITY = ["hydrostatic", "impact", "laplace", "oscillation", "sessile"]
 
 
