@@ -23,6 +23,33 @@ from .sph_kernels import cubic_grad
 wp.set_module_options({"enable_backward": False})
 
 
+@wp.func
+def nearest_wall_particle(
+    i: int,
+    particle_x: wp.array(dtype=wp.vec3),
+    wall_depth: wp.array(dtype=float),
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    params: SphParams,
+):
+    """Boundary index of the nearest first-layer wall particle (depth < dx) among i's neighbours, -1 if none."""
+    xi = particle_x[i]
+    best = int(-1)
+    best_d = float(1.0e30)
+    start = neighbor_start[i]
+    for k in range(start, start + neighbor_count[i]):
+        j = neighbor_index[k]
+        if j >= params.fluid_count:
+            w = j - params.fluid_count
+            if wall_depth[w] < params.spacing:
+                d = wp.length(xi - particle_x[j])
+                if d < best_d:
+                    best_d = d
+                    best = w
+    return best
+
+
 @wp.kernel
 def find_wall_planes(
     particle_x: wp.array(dtype=wp.vec3),
@@ -40,19 +67,7 @@ def find_wall_planes(
     plane_cos: wp.array(dtype=float),
 ):
     i = wp.tid()
-    xi = particle_x[i]
-    best = int(-1)
-    best_d = float(1.0e30)
-    start = neighbor_start[i]
-    for k in range(start, start + neighbor_count[i]):
-        j = neighbor_index[k]
-        if j >= params.fluid_count:
-            w = j - params.fluid_count
-            if wall_depth[w] < params.spacing:
-                d = wp.length(xi - particle_x[j])
-                if d < best_d:
-                    best_d = d
-                    best = w
+    best = nearest_wall_particle(i, particle_x, wall_depth, neighbor_start, neighbor_count, neighbor_index, params)
     if best < 0:
         plane_normal[i] = wp.vec3(0.0)
         plane_offset[i] = 0.0

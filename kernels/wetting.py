@@ -21,6 +21,7 @@ import warp as wp
 
 from .params import SphParams
 from .sph_kernels import cubic_w
+from .wall_images import nearest_wall_particle
 
 wp.set_module_options({"enable_backward": False})
 
@@ -45,18 +46,7 @@ def find_contact_line(
     contact_wall[i] = -1
     xi = particle_x[i]
     dx = params.spacing
-    best = int(-1)
-    best_d = float(1.0e30)
-    start = neighbor_start[i]
-    for k in range(start, start + neighbor_count[i]):
-        j = neighbor_index[k]
-        if j >= params.fluid_count:
-            w = j - params.fluid_count
-            if wall_depth[w] < dx:
-                d = wp.length(xi - particle_x[j])
-                if d < best_d:
-                    best_d = d
-                    best = w
+    best = nearest_wall_particle(i, particle_x, wall_depth, neighbor_start, neighbor_count, neighbor_index, params)
     if best < 0:
         return
     nw = wall_normal[best]
