@@ -250,6 +250,7 @@ _NUMERICS = {
     "zero_virial_cohesion": _Field(_Bool("a boolean (Akinci cohesion with the repulsive core that zeroes its virial)")),
     "step_retries": _Field(_Num("a whole number in [0, 20] (0: no step guard)", ge=0, le=20, integer=True)),
     "initial_overlap": _Field(_Str("one of", choices=("error", "remove"))),
+    "reorder_particles": _Field(_Bool("a boolean (sort the fluid particles into cell order after every frame)")),
     "scheme": _Field(_Str("one of", choices=("isph", "wcsph"))),
     "sound_speed_factor": _Field(_Num("a number in [1, 100] (WCSPH sound speed / reference velocity)", ge=1, le=100)),
     "delta_sph": _Field(_Num("a number in [0, 1] (WCSPH delta-SPH diffusion; 0 disables it)", ge=0.0, le=1.0)),

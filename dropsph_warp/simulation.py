@@ -83,6 +83,7 @@ class Simulation:
         self.frame = 0
         self.steps = 0
         self.removed_count = 0
+        self._reorder = None  # CellReorder, made on first use (numerics.reorder_particles)
         self.last_step: StepInfo | None = None
         self.ppe_iterations_total = 0
 
@@ -167,6 +168,8 @@ class Simulation:
                 callback(self, info)
         self.time = target  # dt was capped at the remaining time: only round-off is left
         self.remove_escaped()
+        if self.spec.numerics.reorder_particles:
+            self.reorder_particles()
         return taken
 
     def _advance_graph(self, target: float, callback) -> int:
@@ -233,6 +236,16 @@ class Simulation:
             self._keep_fluid(inside)
             self.removed_count += removed
         return removed
+
+    def reorder_particles(self) -> None:
+        """Sort the fluid particles into cell order (both states, the solver's lagged fields, the ids)."""
+        from .reorder import CellReorder
+
+        if self._reorder is None or self._reorder.model is not self.model:
+            self._reorder = CellReorder(self.model)
+        perm = self._reorder.apply([self._state, self._next], self.solver.persistent_arrays())
+        if perm is not None:
+            self.model.particle_ids = self.model.particle_ids[perm]
 
     def _keep_fluid(self, keep: np.ndarray) -> None:
         m = self.model

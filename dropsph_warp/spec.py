@@ -113,6 +113,8 @@ class NumericsSpec:
     initial_overlap: ``"error"`` (fluid bodies overlapping solids or each other, and fluid particles closer
     than dx/2 to another particle at the start, are input errors) or ``"remove"`` (such bodies are allowed
     and the overlapping fluid particles are removed before the first step, and reported).
+    reorder_particles: sort the fluid particles into cell (Morton) order at the end of every ``advance()`` /
+    frame, for memory locality (:mod:`dropsph_warp.reorder`); results change by float32 summation order only.
     scheme: ``"isph"`` (projection, the default) or ``"wcsph"`` (weakly compressible baseline, see
     :mod:`dropsph_warp.wcsph_solver`); sound_speed_factor: WCSPH c0 / U_ref [-]; delta_sph: WCSPH
     delta-SPH density diffusion coefficient [-] (0 switches it off); artificial_viscosity: WCSPH alpha [-].
@@ -137,6 +139,7 @@ class NumericsSpec:
     zero_virial_cohesion: bool = True
     step_retries: int = 4
     initial_overlap: str = "error"
+    reorder_particles: bool = False
     scheme: str = "isph"
     sound_speed_factor: float = 10.0
     delta_sph: float = 0.1
