@@ -122,4 +122,9 @@ def describe_plan(spec: SceneSpec) -> str:
     lines = [f"step plan for {spec.name!r} ({spec.dimension}D, {how}):"]
     for i, stage in enumerate(step_plan(spec), 1):
         lines.append(f"{i:3d}. {stage.name:<24} {', '.join(stage.kernels):<60} # {stage.reason}")
+    if spec.numerics.reorder_particles:
+        lines.append(
+            "after each frame: reorder_particles  compute_cell_keys, radix_sort_pairs, gather_vec3, gather_float, "
+            "gather_int  # Morton cell order (numerics.reorder_particles)"
+        )
     return "\n".join(lines)

@@ -66,3 +66,11 @@ def test_reordered_run_matches_the_plain_one_to_round_off():
     dx = 2.5e-4
     assert np.abs(plain[1] - reordered[1]).max() < 1e-4 * dx
     assert np.abs(plain[2] - reordered[2]).max() < 1e-4  # m/s, against speeds of ~1 m/s
+
+
+def test_plan_names_the_reorder_pass_only_when_on():
+    from dropsph_warp.plan import describe_plan
+
+    assert "reorder_particles" not in describe_plan(load_scene("droplet_on_plate.toml"))
+    text = describe_plan(load_scene("droplet_on_plate.toml", "numerics.reorder_particles=true"))
+    assert "after each frame: reorder_particles" in text and "compute_cell_keys" in text
