@@ -241,8 +241,8 @@ class Simulation:
         """Sort the fluid particles into cell order (both states, the solver's lagged fields, the ids)."""
         from .reorder import CellReorder
 
-        if self._reorder is None or self._reorder.model is not self.model:
-            self._reorder = CellReorder(self.model)
+        if self._reorder is None:
+            self._reorder = CellReorder(self.model)  # sized per call: removals change fluid_count, not the model
         perm = self._reorder.apply([self._state, self._next], self.solver.persistent_arrays())
         if perm is not None:
             self.model.particle_ids = self.model.particle_ids[perm]

@@ -194,6 +194,7 @@ class SurfaceTensionScale:
     calibration_radius: float  # [m]
 
 
+@functools.lru_cache(maxsize=64)  # the parser's weight bound and K at start-up share the cohesion-only sum
 def laplace_sigma_per_gamma(
     spacing: float,
     support: float,
