@@ -149,7 +149,14 @@ def _used(device) -> int:
 
 
 # graph variants timed per size: (name, row kernels, a_ij cache)
-VARIANTS = (("rows", True, False), ("threads", False, False), ("threads_cached", False, True))
+# graph forms timed at every size: (name, row kernels, a_ij cache, sliced neighbour rows)
+VARIANTS = (
+    ("rows", True, False, False),
+    ("threads", False, False, False),
+    ("threads_sliced", False, False, True),
+    ("threads_cached", False, True, False),
+    ("threads_cached_sliced", False, True, True),
+)
 
 
 # -- roles (each in its own process) -------------------------------------------------------------
@@ -185,11 +192,15 @@ def role_new(sizes, device, folder: Path, dump: Path | None) -> list[dict]:
         chunk = max(1, min(20, int(0.05 / eager_s)))
         graph = {}
         graph_error = solver.graph_supported()
-        for variant, use_rows, cache in VARIANTS:
+        auto_sliced = solver.neighbors.sliced
+        pairs = int(solver.neighbors.count.numpy().sum())
+        slots = {}
+        for variant, use_rows, cache, sliced in VARIANTS:
             if graph_error is not None:
                 break
             try:
                 solver.set_row_kernels(use_rows)
+                solver.set_sliced_neighbors(sliced)
                 solver.set_coefficient_cache(cache)
                 solver.launch_steps(a, b, 1)  # capture
 
@@ -198,6 +209,7 @@ def role_new(sizes, device, folder: Path, dump: Path | None) -> list[dict]:
 
                 step_s, reps = _timed(replay, device, min_time=1.0, min_reps=2, max_reps=100)
                 graph[variant] = (step_s / chunk, reps * chunk)
+                slots[variant] = solver.neighbors.slots_in_use()
             except Exception as exc:  # noqa: BLE001  keep the eager numbers
                 graph_error = f"{type(exc).__name__}: {exc}"
         _sync(device)
@@ -210,17 +222,20 @@ def role_new(sizes, device, folder: Path, dump: Path | None) -> list[dict]:
             "n_target": n_target,
             "fluid": sim.fluid_count,
             "boundary": sim.model.boundary_count,
-            "neighbors_per_fluid": solver.neighbors.total / max(sim.fluid_count, 1),
+            "neighbors_per_fluid": pairs / max(sim.fluid_count, 1),
+            "sliced_slots_per_pair": slots.get("threads_sliced", math.nan) / max(pairs, 1),
             "graph_step_ms": graph_s * 1e3,
             "graph_steps_per_s": 1.0 / graph_s,
             "graph_particle_steps_per_s": sim.fluid_count / graph_s,
             "graph_rows_step_ms": graph.get("rows", (math.nan,))[0] * 1e3,
             "graph_threads_step_ms": graph.get("threads", (math.nan,))[0] * 1e3,
+            "graph_threads_sliced_step_ms": graph.get("threads_sliced", (math.nan,))[0] * 1e3,
             "graph_threads_cached_step_ms": graph.get("threads_cached", (math.nan,))[0] * 1e3,
+            "graph_threads_cached_sliced_step_ms": graph.get("threads_cached_sliced", (math.nan,))[0] * 1e3,
             "graph_best": min(graph, key=graph.get) if graph else None,
             "eager_step_ms": eager_s * 1e3,
             "eager_particle_steps_per_s": sim.fluid_count / eager_s,
-            "eager_and_breakdown_kernels": "rows" if auto_rows else "threads",
+            "eager_and_breakdown_kernels": ("rows" if auto_rows else "threads") + (" sliced" if auto_sliced else ""),
             "timed_steps": graph_steps,
             "neighbor_list_bytes_per_fluid": 4 * solver.neighbors.index.shape[0] / sim.fluid_count,
             "memory_bytes": used1 - used0,
@@ -305,9 +320,17 @@ def _parity_new(device, folder: Path, dump: Path, n_target: float = 1e4) -> dict
     eager = Simulation(spec, device, fixed_ppe_iterations=PPE_SWEEPS)
     graph = Simulation(spec, device, fixed_ppe_iterations=PPE_SWEEPS)
     threads = Simulation(spec, device, fixed_ppe_iterations=PPE_SWEEPS, row_kernels=False)
+    compact = Simulation(spec, device, fixed_ppe_iterations=PPE_SWEEPS, row_kernels=False, sliced_neighbors=False)
+    sliced = Simulation(spec, device, fixed_ppe_iterations=PPE_SWEEPS, row_kernels=False, sliced_neighbors=True)
     for _ in range(PARITY_STEPS):
         eager.step()
         threads.step()
+        compact.step()
+        sliced.step()
+    sliced_bitwise = all(
+        np.array_equal(f(sliced), f(compact))
+        for f in (Simulation.positions, Simulation.velocities, Simulation.pressure)
+    )
     np.save(dump / "new_eager_threads.npy", threads.positions())
     graph.step()
     if graph.solver.graph_supported() is None:
@@ -353,6 +376,7 @@ def _parity_new(device, folder: Path, dump: Path, n_target: float = 1e4) -> dict
         "steps": PARITY_STEPS,
         "graph_vs_eager_max_dx": float(np.abs(xe - xg).max() / dx),
         "graph_vs_eager_bitwise": bool(np.array_equal(xe, xg)),
+        "sliced_vs_compact_threads_bitwise": bool(sliced_bitwise),
         "kernels": "rows" if graph.solver.rows else "threads",
         "time_eager": eager.time,
     }
@@ -619,7 +643,16 @@ def main(argv=None) -> int:
     cols += ["eager_particle_steps_per_s", "new_graph_speedup", "bytes_per_fluid_particle", "bytes_per_particle"]
     print(f"card: {card}")
     print(markdown_table([r for r in rows if r.get("engine") in ("new", "old", "example_sph")], cols))
-    cols2 = ["fluid", "graph_rows_step_ms", "graph_threads_step_ms", "graph_threads_cached_step_ms", "graph_best"]
+    cols2 = [
+        "fluid",
+        "graph_rows_step_ms",
+        "graph_threads_step_ms",
+        "graph_threads_sliced_step_ms",
+        "graph_threads_cached_step_ms",
+        "graph_threads_cached_sliced_step_ms",
+        "graph_best",
+        "sliced_slots_per_pair",
+    ]
     cols2 += ["neighbors_per_fluid", "neighbor_list_bytes_per_fluid"]
     print(markdown_table([r for r in rows if r.get("engine") == "new"], cols2))
     term_rows = [r for r in rows if r.get("engine") == "terms"]

@@ -43,7 +43,16 @@ CASES = [
     ("jacobi_no_cache", JACOBI, True),
     ("laplace_wetting", LAPLACE_WETTING, False),
     ("laplace_wetting_jacobi_no_cache", [*LAPLACE_WETTING, *JACOBI], True),
-    ("akinci", ["physics.surface_tension=0.072", "numerics.curvature_weight=0.0", "physics.viscosity=0.0"], False),
+    (
+        "akinci",
+        [
+            "physics.surface_tension=0.072",
+            'physics.surface_tension_model="akinci2013"',
+            "numerics.curvature_weight=0.0",
+            "physics.viscosity=0.0",
+        ],
+        False,
+    ),
     ("wcsph_shifting", ['numerics.scheme="wcsph"', "numerics.shifting=0.05"], False),
 ]
 

@@ -92,6 +92,7 @@ def make_params(spec: SceneSpec, fluid_count: int) -> SphParams:
     p.viscosity = spec.physics.viscosity
     p.eta2 = (0.01 * h) ** 2
     p.gravity = wp.vec3(*spec.physics.gravity)
+    p.neighbor_stride = 1  # the solver sets its list's layout before every step
     return p
 
 

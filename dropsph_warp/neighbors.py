@@ -1,4 +1,4 @@
-"""Per-step neighbour list of the fluid particles (CSR) built from a wp.HashGrid."""
+"""Per-step neighbour list of the fluid particles built from a wp.HashGrid (compact or sliced rows)."""
 
 from __future__ import annotations
 
@@ -6,23 +6,59 @@ import numpy as np
 import warp as wp
 
 from .kernels import neighbors as nk
+from .reductions import make_scan
+
+
+def neighbor_kernel_names(sliced: bool) -> tuple[str, ...]:
+    """The kernels a list build launches, in order, for the compact (False) or sliced (True) layout."""
+    if sliced:
+        return ("count_neighbors", "size_neighbor_slices", "array_scan", "start_neighbor_slices", "fill_neighbors")
+    return ("count_neighbors", "array_scan", "fill_neighbors")
 
 
 class NeighborList:
     """Neighbours within ``radius`` [m] of each fluid particle, among all particles (fluid and wall).
 
-    ``start[i]``, ``count[i]`` index into ``index``; rebuilt by :meth:`build` every step.
+    Entry m of row i is ``index[start[i] + m * stride]`` for m < ``count[i]``; rebuilt by :meth:`build`
+    every step.  ``sliced=False``: compact rows (CSR, stride 1); ``sliced=True``: rows interleaved in
+    slices of ``NEIGHBOR_SLICE`` (stride 32, for the GPU's thread kernels; kernels/neighbors.py).  Both
+    hold the same rows in the same order.  Kernels read the stride from ``SphParams.neighbor_stride``.
     """
 
-    def __init__(self, radius: float, dimension: int, device: str, grid_dim: int | None = None):
+    def __init__(self, radius: float, dimension: int, device: str, grid_dim: int | None = None, sliced: bool = False):
         self.radius = radius
         self.device = device
+        self.sliced = sliced
+        self.slice_size = wp.zeros(0, dtype=wp.int32, device=device)
+        self.slice_start = wp.zeros(0, dtype=wp.int32, device=device)
         g = grid_dim or (128 if dimension == 3 else 512)
         self.grid = wp.HashGrid(g, g, g if dimension == 3 else 1, device=device)
         self.count = wp.zeros(0, dtype=wp.int32, device=device)
         self.start = wp.zeros(0, dtype=wp.int32, device=device)
         self.index = wp.zeros(0, dtype=wp.int32, device=device)
-        self.total = 0
+        self.total = 0  # entries in use (the sliced layout's padding included)
+        # wp.utils.array_scan on the CPU; on a GPU an allocation-free scan (a captured frame loop holds it)
+        self._scan = make_scan(device)
+
+    @property
+    def stride(self) -> int:
+        """Distance in ``index`` between consecutive entries of one row."""
+        return nk.NEIGHBOR_SLICE if self.sliced else 1
+
+    def slots_in_use(self) -> int:
+        """Entries the latest build laid out, padding included (read from the device: also after a graph
+        replay, which does not update ``total``)."""
+        if self.sliced:
+            if self.slice_size.shape[0] == 0:
+                return 0
+            return int(self.slice_start.numpy()[-1] + self.slice_size.numpy()[-1])
+        if self.count.shape[0] == 0:
+            return 0
+        return int(self.start.numpy()[-1] + self.count.numpy()[-1])
+
+    def kernel_names(self) -> list[str]:
+        """What :meth:`build` launches, in order (the step plan's names)."""
+        return list(neighbor_kernel_names(self.sliced))
 
     def reserve(self, point_count: int, capacity: int) -> None:
         """Preallocate the grid for ``point_count`` points and the list for ``capacity`` entries (before a
@@ -49,14 +85,18 @@ class NeighborList:
             outputs=[self.count],
             device=self.device,
         )
-        wp.utils.array_scan(self.count, self.start, inclusive=False)
+        if self.sliced:
+            sizes, offsets, last_row = self._slice_offsets(fluid_count)
+        else:
+            self._scan(self.count, self.start)
+            sizes, offsets, last_row = self.count, self.start, fluid_count - 1
         if fluid_count == 0:
             self.total = 0
             return
         if check is None:
             last = wp.empty(2, dtype=wp.int32, device=self.device)
-            wp.copy(last, self.start, dest_offset=0, src_offset=fluid_count - 1, count=1)
-            wp.copy(last, self.count, dest_offset=1, src_offset=fluid_count - 1, count=1)
+            wp.copy(last, offsets, dest_offset=0, src_offset=last_row, count=1)
+            wp.copy(last, sizes, dest_offset=1, src_offset=last_row, count=1)
             tail = last.numpy()
             self.total = int(tail[0] + tail[1])
             if self.index.shape[0] < self.total:
@@ -69,22 +109,51 @@ class NeighborList:
             wp.launch(
                 stk.check_neighbor_capacity,
                 dim=1,
-                inputs=[self.start, self.count, fluid_count - 1, self.index.shape[0]],
+                inputs=[offsets, sizes, last_row, self.index.shape[0]],
                 outputs=[needed, flags],
                 device=self.device,
             )
         wp.launch(
             nk.fill_neighbors,
             dim=fluid_count,
-            inputs=[self.grid.id, particle_x, self.radius, self.start, self.index.shape[0]],
+            inputs=[self.grid.id, particle_x, self.radius, self.start, self.stride, self.index.shape[0]],
             outputs=[self.index, self.count],
             device=self.device,
         )
 
     def as_sets(self) -> list[set[int]]:
         """The lists on the host as one set per fluid particle (for tests)."""
-        start, count, index = self.start.numpy(), self.count.numpy(), self.index.numpy()
-        return [set(index[s : s + c].tolist()) for s, c in zip(start, count, strict=True)]
+        return [set(row.tolist()) for row in self.rows()]
+
+    def rows(self) -> list[np.ndarray]:
+        """The lists on the host as one array per fluid particle, in list order (for tests)."""
+        start, count, index, s = self.start.numpy(), self.count.numpy(), self.index.numpy(), self.stride
+        return [index[b : b + c * s : s] for b, c in zip(start, count, strict=True)]
+
+    def _slice_offsets(self, fluid_count: int):
+        """Sliced layout: per-slice sizes, their exclusive scan, and each row's start (on the device)."""
+        slices = (fluid_count + nk.NEIGHBOR_SLICE - 1) // nk.NEIGHBOR_SLICE
+        if self.slice_size.shape[0] != slices:
+            self.slice_size = wp.zeros(slices, dtype=wp.int32, device=self.device)
+            self.slice_start = wp.zeros(slices, dtype=wp.int32, device=self.device)
+        if slices == 0:
+            return self.slice_size, self.slice_start, 0
+        wp.launch(
+            nk.size_neighbor_slices,
+            dim=slices,
+            inputs=[self.count, fluid_count],
+            outputs=[self.slice_size],
+            device=self.device,
+        )
+        self._scan(self.slice_size, self.slice_start)
+        wp.launch(
+            nk.start_neighbor_slices,
+            dim=fluid_count,
+            inputs=[self.slice_start],
+            outputs=[self.start],
+            device=self.device,
+        )
+        return self.slice_size, self.slice_start, slices - 1
 
 
 def brute_force_neighbors(points: np.ndarray, query_count: int, radius: float) -> list[set[int]]:

@@ -38,12 +38,17 @@ def solver_kernels(name: str) -> tuple[str, ...]:
     return SOLVER_KERNELS[name]
 
 
-def step_plan(spec: SceneSpec) -> list[PlanStage]:
-    """The stages of one step of ``spec``, in launch order."""
+def step_plan(spec: SceneSpec, sliced_neighbors: bool = False) -> list[PlanStage]:
+    """The stages of one step of ``spec``, in launch order.
+
+    sliced_neighbors: the neighbour list's layout (the solver slices it on a GPU with thread kernels,
+    :class:`dropsph_warp.neighbors.NeighborList`); the CPU and the GPU's row kernels use compact rows."""
+    from .neighbors import neighbor_kernel_names
     from .terms import active_terms
 
+    layout = "rows interleaved in warp-wide slices" if sliced_neighbors else "compact rows (CSR)"
     stages = [
-        PlanStage("neighbors", ("count_neighbors", "array_scan", "fill_neighbors"), "hash grid -> neighbour list"),
+        PlanStage("neighbors", neighbor_kernel_names(sliced_neighbors), f"hash grid -> neighbour list, {layout}"),
         PlanStage("geometry", ("compute_geometry",), "density, div r, colour gradient, renormalisation"),
         PlanStage(
             "free_surface",
@@ -111,9 +116,9 @@ def _wcsph_stages(spec: SceneSpec) -> list[PlanStage]:
     return stages
 
 
-def planned_kernels(spec: SceneSpec) -> set[str]:
-    """All kernel names one step of ``spec`` may launch."""
-    return {k for stage in step_plan(spec) for k in stage.kernels}
+def planned_kernels(spec: SceneSpec, sliced_neighbors: bool = False) -> set[str]:
+    """All kernel names one step of ``spec`` may launch (``sliced_neighbors``: see :func:`step_plan`)."""
+    return {k for stage in step_plan(spec, sliced_neighbors) for k in stage.kernels}
 
 
 def describe_plan(spec: SceneSpec) -> str:
@@ -127,4 +132,8 @@ def describe_plan(spec: SceneSpec) -> str:
             "after each frame: reorder_particles  compute_cell_keys, radix_sort_pairs, gather_vec3, gather_float, "
             "gather_int  # Morton cell order (numerics.reorder_particles)"
         )
+    lines.append(
+        "on a GPU with thread kernels (above Solver.ROW_KERNEL_MAX_PARTICLES fluid particles) the neighbour "
+        "stage also launches size_neighbor_slices, start_neighbor_slices (sliced rows: coalesced reads)"
+    )
     return "\n".join(lines)

@@ -1,8 +1,11 @@
 """Matrix-free solvers of the pressure Poisson equation: relaxed Jacobi and Jacobi-preconditioned CG.
 
 Both solve A p = b (see :mod:`dropsph_warp.kernels.pressure`) to a relative residual
-||b - A p|| / ||b|| <= tolerance, warm-started from the previous step's pressure.  CG's dot products
-use ``wp.utils.array_inner`` (fast on the CPU device, unlike warp.optim.linear's reductions there).
+||b - A p|| / ||b|| <= tolerance, warm-started from the previous step's pressure.  Dot products use
+``wp.utils.array_inner`` on the CPU device (fast there, unlike warp.optim.linear's reductions) and the
+allocation-free :class:`~dropsph_warp.reductions.DeviceDot` on a GPU, in the host-driven and the captured
+solves alike (the same sums, so graph and eager iterates agree; a conditional graph body cannot hold
+array_inner's allocation).
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from dataclasses import dataclass
 import warp as wp
 
 from .kernels import pressure as pk
+from .reductions import make_dot
 
 
 @dataclass
@@ -80,8 +84,28 @@ class _Workspace:
             self.n = n
 
 
-def _norm(a: wp.array) -> float:
-    return math.sqrt(max(float(wp.utils.array_inner(a, a)), 0.0))
+class _Dots:
+    """The solvers' dot products: into a device array (capturable) or read back to the host."""
+
+    def __init__(self, device: str):
+        self.device = device
+        self.into = make_dot(device)  # f(a, b, out): a . b into the one-element device array ``out``
+        self.cpu = not wp.get_device(device).is_cuda
+        self._scratch = wp.zeros(1, dtype=float, device=device)
+
+    def reserve(self, n: int) -> None:
+        """Size the GPU dot's buffers for ``n`` rows (before a capture)."""
+        if hasattr(self.into, "reserve"):
+            self.into.reserve(n)
+
+    def host(self, a: wp.array, b: wp.array) -> float:
+        if self.cpu:
+            return float(wp.utils.array_inner(a, b))
+        self.into(a, b, self._scratch)
+        return float(self._scratch.numpy()[0])
+
+    def norm(self, a: wp.array) -> float:
+        return math.sqrt(max(self.host(a, a), 0.0))
 
 
 class JacobiSolver:
@@ -108,13 +132,26 @@ class JacobiSolver:
         self.check_every = check_every
         self.fixed_iterations = fixed_iterations
         self.ws = _Workspace(device)
+        self.dots = _Dots(device)
+        self._ctrl = None
+
+    def prepare_capture(self, n: int) -> None:
+        """Allocate what :meth:`solve_captured` uses for ``n`` rows (a conditional graph body cannot)."""
+        self.ws.ensure(n, ("other", "ap", "res"))
+        self.dots.reserve(n)
+        if self._ctrl is None:
+            d = self.device
+            self._red = wp.zeros(2, dtype=float, device=d)
+            self._ctrl = wp.zeros(3, dtype=wp.int32, device=d)
+            self._check = wp.zeros(1, dtype=wp.int32, device=d)
+            self._rel = wp.zeros(1, dtype=wp.float64, device=d)
 
     def solve(self, op: PressureOperator, rhs: wp.array, diag: wp.array, pressure: wp.array) -> SolveResult:
         if self.fixed_iterations is not None:
             return self.solve_fixed(op, rhs, diag, pressure)
         n = op.n
         self.ws.ensure(n, ("other", "ap", "res"))
-        b_norm = _norm(rhs)
+        b_norm = self.dots.norm(rhs)
         if b_norm == 0.0:
             pressure.zero_()
             return SolveResult(0, 0.0, True)
@@ -142,20 +179,14 @@ class JacobiSolver:
 
         n = op.n
         ws = self.ws
-        ws.ensure(n, ("other", "ap", "res"))
-        if getattr(self, "_ctrl", None) is None:
-            d = self.device
-            self._red = wp.zeros(2, dtype=float, device=d)
-            self._ctrl = wp.zeros(3, dtype=wp.int32, device=d)
-            self._check = wp.zeros(1, dtype=wp.int32, device=d)
-            self._rel = wp.zeros(1, dtype=wp.float64, device=d)
+        self.prepare_capture(n)
         red, ctrl, check, rel = self._red, self._ctrl, self._check, self._rel
         tol, max_it = float(self.tolerance), int(self.max_iterations)
 
         def residual_norm():
             op.apply(pressure, ws.ap)
             wp.launch(pk.solve_residual, dim=n, inputs=[rhs, ws.ap], outputs=[ws.res], device=self.device)
-            wp.utils.array_inner(ws.res, ws.res, out=red[1:2])
+            self.dots.into(ws.res, ws.res, red[1:2])
 
         def check_residual():
             residual_norm()
@@ -168,7 +199,7 @@ class JacobiSolver:
             wp.launch(stk.jacobi_count, dim=1, inputs=[self.check_every, max_it, ctrl, check], device=self.device)
             wp.capture_if(check, check_residual)
 
-        wp.utils.array_inner(rhs, rhs, out=red[0:1])
+        self.dots.into(rhs, rhs, red[0:1])
         residual_norm()
         wp.launch(stk.jacobi_start, dim=1, inputs=[red, tol, max_it], outputs=[ctrl, rel], device=self.device)
         wp.launch(stk.zero_if_flagged, dim=n, inputs=[ctrl, pressure], device=self.device)
@@ -191,7 +222,7 @@ class JacobiSolver:
     def _residual(self, op, rhs, p) -> float:
         op.apply(p, self.ws.ap)
         wp.launch(pk.solve_residual, dim=op.n, inputs=[rhs, self.ws.ap], outputs=[self.ws.res], device=self.device)
-        return _norm(self.ws.res)
+        return self.dots.norm(self.ws.res)
 
 
 class ConjugateGradientSolver:
@@ -204,27 +235,40 @@ class ConjugateGradientSolver:
         self.tolerance = tolerance
         self.max_iterations = max_iterations
         self.ws = _Workspace(device)
+        self.dots = _Dots(device)
+        self._ctrl = None
+
+    def prepare_capture(self, n: int) -> None:
+        """Allocate what :meth:`solve_captured` uses for ``n`` rows (a conditional graph body cannot)."""
+        self.ws.ensure(n, ("r", "z", "d", "ad"))
+        self.dots.reserve(n)
+        if self._ctrl is None:
+            d = self.device
+            self._red = wp.zeros(5, dtype=float, device=d)
+            self._ctrl = wp.zeros(4, dtype=wp.int32, device=d)
+            self._cg = wp.zeros(4, dtype=wp.float64, device=d)
+            self._rel = wp.zeros(1, dtype=wp.float64, device=d)
 
     def solve(self, op: PressureOperator, rhs: wp.array, diag: wp.array, pressure: wp.array) -> SolveResult:
         n = op.n
         ws = self.ws
         ws.ensure(n, ("r", "z", "d", "ad"))
-        b_norm = _norm(rhs)
+        b_norm = self.dots.norm(rhs)
         if b_norm == 0.0:
             pressure.zero_()
             return SolveResult(0, 0.0, True)
         op.apply(pressure, ws.ad)
         wp.launch(pk.solve_residual, dim=n, inputs=[rhs, ws.ad], outputs=[ws.r], device=self.device)
-        rel = _norm(ws.r) / b_norm
+        rel = self.dots.norm(ws.r) / b_norm
         if rel <= self.tolerance:
             return SolveResult(0, rel, True)
         wp.launch(pk.solve_cg_precondition, dim=n, inputs=[ws.r, diag], outputs=[ws.z], device=self.device)
         wp.copy(ws.d, ws.z)
-        rz = float(wp.utils.array_inner(ws.r, ws.z))
+        rz = self.dots.host(ws.r, ws.z)
         it = 0
         while it < self.max_iterations:
             op.apply(ws.d, ws.ad)
-            d_ad = float(wp.utils.array_inner(ws.d, ws.ad))
+            d_ad = self.dots.host(ws.d, ws.ad)
             if not d_ad > 0.0:
                 break
             alpha = rz / d_ad
@@ -232,11 +276,11 @@ class ConjugateGradientSolver:
                 pk.solve_cg_step, dim=n, inputs=[alpha, ws.d, ws.ad], outputs=[pressure, ws.r], device=self.device
             )
             it += 1
-            rel = _norm(ws.r) / b_norm
+            rel = self.dots.norm(ws.r) / b_norm
             if rel <= self.tolerance:
                 break
             wp.launch(pk.solve_cg_precondition, dim=n, inputs=[ws.r, diag], outputs=[ws.z], device=self.device)
-            rz_new = float(wp.utils.array_inner(ws.r, ws.z))
+            rz_new = self.dots.host(ws.r, ws.z)
             beta = rz_new / rz
             rz = rz_new
             wp.launch(pk.solve_cg_direction, dim=n, inputs=[ws.z, beta], outputs=[ws.d], device=self.device)
@@ -251,40 +295,35 @@ class ConjugateGradientSolver:
 
         n = op.n
         ws = self.ws
-        ws.ensure(n, ("r", "z", "d", "ad"))
+        self.prepare_capture(n)
         d = self.device
-        if getattr(self, "_ctrl", None) is None:
-            self._red = wp.zeros(5, dtype=float, device=d)
-            self._ctrl = wp.zeros(4, dtype=wp.int32, device=d)
-            self._cg = wp.zeros(4, dtype=wp.float64, device=d)
-            self._rel = wp.zeros(1, dtype=wp.float64, device=d)
         red, ctrl, cg, rel = self._red, self._ctrl, self._cg, self._rel
         tol, max_it = float(self.tolerance), int(self.max_iterations)
-        inner = wp.utils.array_inner
+        inner = self.dots.into
 
         def body():
             op.apply(ws.d, ws.ad)
-            inner(ws.d, ws.ad, out=red[3:4])
+            inner(ws.d, ws.ad, red[3:4])
             wp.launch(stk.cg_alpha, dim=1, inputs=[red, ctrl, cg], device=d)
             step_inputs = [cg, ctrl, ws.d, ws.ad]
             wp.launch(pk.solve_cg_step_device, dim=n, inputs=step_inputs, outputs=[pressure, ws.r], device=d)
-            inner(ws.r, ws.r, out=red[1:2])
+            inner(ws.r, ws.r, red[1:2])
             wp.launch(stk.cg_check, dim=1, inputs=[red, tol, max_it], outputs=[ctrl, rel], device=d)
             wp.capture_if(ctrl[0:1], new_direction)
 
         def new_direction():
             wp.launch(pk.solve_cg_precondition, dim=n, inputs=[ws.r, diag], outputs=[ws.z], device=d)
-            inner(ws.r, ws.z, out=red[4:5])
+            inner(ws.r, ws.z, red[4:5])
             wp.launch(stk.cg_beta, dim=1, inputs=[red, cg], device=d)
             wp.launch(pk.solve_cg_direction_device, dim=n, inputs=[ws.z, cg], outputs=[ws.d], device=d)
 
-        inner(rhs, rhs, out=red[0:1])
+        inner(rhs, rhs, red[0:1])
         op.apply(pressure, ws.ad)
         wp.launch(pk.solve_residual, dim=n, inputs=[rhs, ws.ad], outputs=[ws.r], device=d)
-        inner(ws.r, ws.r, out=red[1:2])
+        inner(ws.r, ws.r, red[1:2])
         wp.launch(pk.solve_cg_precondition, dim=n, inputs=[ws.r, diag], outputs=[ws.z], device=d)
         wp.copy(ws.d, ws.z)
-        inner(ws.r, ws.z, out=red[2:3])
+        inner(ws.r, ws.z, red[2:3])
         wp.launch(stk.cg_start, dim=1, inputs=[red, tol, max_it], outputs=[ctrl, cg, rel], device=d)
         wp.launch(stk.zero_if_flagged, dim=n, inputs=[ctrl, pressure], device=d)
         wp.capture_while(ctrl[0:1], body)

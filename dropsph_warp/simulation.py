@@ -49,11 +49,13 @@ class Simulation:
         graph: bool = False,
         fixed_ppe_iterations: int | None = None,
         row_kernels: bool | None = None,
+        sliced_neighbors: bool | None = None,
     ):
         """graph: advance frames as one CUDA graph each (:meth:`Solver.run_frame`; needs
         ``numerics.step_retries = 0``): ``advance``'s callback is then called once per frame with the
         frame's StepInfo, and ``step()`` stays the host-driven step.
-        fixed_ppe_iterations, row_kernels: see :class:`~dropsph_warp.solver.Solver`."""
+        fixed_ppe_iterations, row_kernels, sliced_neighbors: see :class:`~dropsph_warp.solver.Solver`
+        (ISPH only; None picks the fastest form for the device)."""
         wp.init()
         self.spec = spec
         check_memory(spec, wp.get_device(device))  # refuse before allocating what cannot fit
@@ -66,6 +68,7 @@ class Simulation:
             record_launches=record_launches,
             fixed_ppe_iterations=fixed_ppe_iterations,
             row_kernels=row_kernels,
+            **({} if sliced_neighbors is None else {"sliced_neighbors": sliced_neighbors}),
         )
         if graph:
             why = getattr(self.solver, "graph_supported", lambda: "the WCSPH scheme has no graph path")()

@@ -69,6 +69,8 @@ class Solver:
     fluid particles (measured crossover, benchmarks/bench_gpu_speed.py) and threads on the CPU.
     cache_ppe_coefficients: store a_ij per neighbour once per step for the PPE operator and sweeps (4 bytes
     per list entry); None: on the CPU (arithmetic-bound passes) only.
+    sliced_neighbors: lay the neighbour rows out in warp-wide slices (:class:`NeighborList`); None: on a GPU
+    with thread kernels (coalesced row reads), compact rows otherwise.  The same sums either way.
     """
 
     ROW_KERNEL_MAX_PARTICLES = 30_000  # H100: rows win at 1e4 (1.23 vs 1.90 ms), threads at 1e5 (3.31 vs 3.88)
@@ -80,6 +82,7 @@ class Solver:
         fixed_ppe_iterations: int | None = None,
         row_kernels: bool | None = None,
         cache_ppe_coefficients: bool | None = None,
+        sliced_neighbors: bool | None = None,
     ):
         self.model = model
         self.spec = model.spec
@@ -95,6 +98,7 @@ class Solver:
         self.shifting = num.shifting > 0.0
         self.launched: list[str] = [] if record_launches else None
         self.row_kernels = row_kernels
+        self.sliced_neighbors = sliced_neighbors
         if cache_ppe_coefficients is None:
             cache_ppe_coefficients = not wp.get_device(self.device).is_cuda
         self.cache_ppe_coefficients = cache_ppe_coefficients
@@ -126,10 +130,24 @@ class Solver:
             self.rows = wp.get_device(d).is_cuda and n < self.ROW_KERNEL_MAX_PARTICLES
         else:
             self.rows = self.row_kernels
+        self._choose_neighbor_layout()
+
+    def _choose_neighbor_layout(self) -> None:
+        sliced = self.sliced_neighbors
+        if sliced is None:
+            sliced = wp.get_device(self.device).is_cuda and not self.rows
+        self.neighbors.sliced = sliced
 
     def set_row_kernels(self, rows: bool) -> None:
         """Switch between row and thread-per-particle kernels (drops captured graphs)."""
         self.row_kernels = self.rows = rows
+        self._choose_neighbor_layout()
+        self._graphs.clear()
+
+    def set_sliced_neighbors(self, sliced: bool | None) -> None:
+        """Force the sliced (True) or compact (False) neighbour layout, or None for automatic (drops graphs)."""
+        self.sliced_neighbors = sliced
+        self._choose_neighbor_layout()
         self._graphs.clear()
 
     def set_coefficient_cache(self, on: bool) -> None:
@@ -231,9 +249,10 @@ class Solver:
         n = model.fluid_count
         p = model.params
         nb = self.neighbors
+        p.neighbor_stride = nb.stride  # every neighbour pass of this step reads the list's layout from here
         nb.build(state_in.particle_x, n, check)
         if self.launched is not None:
-            self.launched += ["count_neighbors", "array_scan", "fill_neighbors"]
+            self.launched += nb.kernel_names()
             if check is not None:
                 self.launched.append("check_neighbor_capacity")
         lists = [nb.start, nb.count, nb.index]
@@ -400,6 +419,9 @@ class Solver:
             nb = self.neighbors
             nb.reserve(self.model.particle_count, max(nb.index.shape[0], int(nb.total * 1.15) + 1024))
             self._ensure_coefficients()
+            prepare = getattr(self.pressure_solver, "prepare_capture", None)
+            if prepare is not None:
+                prepare(n)  # the captured solve's buffers: a conditional graph body cannot allocate
             key = (id(a), id(b), n, nb.index.shape[0], loop)
             limits = self._limits()
             running = self.flags[stk.RUNNING : stk.RUNNING + 1]

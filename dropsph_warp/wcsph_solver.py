@@ -229,9 +229,10 @@ class WcsphSolver:
             self._allocate(n)
         p = model.params
         nb = self.neighbors
+        p.neighbor_stride = nb.stride
         nb.build(state_in.particle_x, n)
         if self.launched is not None:
-            self.launched += ["count_neighbors", "array_scan", "fill_neighbors"]
+            self.launched += nb.kernel_names()
         lists = [nb.start, nb.count, nb.index]
         self._launch(
             dk.compute_geometry,

@@ -42,8 +42,8 @@ def _make_compute_geometry(rows: bool):
         grad_c = wp.vec3(0.0)
         m = wp.mat33(0.0)
         start = neighbor_start[i]
-        k = start + lane
-        end = start + neighbor_count[i]
+        k = start + lane * params.neighbor_stride
+        end = start + neighbor_count[i] * params.neighbor_stride
         while k < end:
             j = neighbor_index[k]
             rij = xi - particle_x[j]
@@ -53,7 +53,7 @@ def _make_compute_geometry(rows: bool):
             div -= vol * wp.dot(rij, gw)
             grad_c += vol * gw
             m += vol * wp.outer(gw, -rij)
-            k += stride
+            k += stride * params.neighbor_stride
         if wp.static(rows):
             rho = wp.tile_extract(wp.tile_sum(wp.tile(rho)), 0)
             div = wp.tile_extract(wp.tile_sum(wp.tile(div)), 0)

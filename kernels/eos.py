@@ -98,7 +98,7 @@ def eval_wcsph_rates(
             s_num = w0 * surface_pressure[i]
             s_den = w0
     start = neighbor_start[i]
-    for k in range(start, start + neighbor_count[i]):
+    for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
         j = neighbor_index[k]
         xj = particle_x[j]
         rij = xi - xj

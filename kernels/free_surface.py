@@ -62,14 +62,14 @@ def _make_compute_free_surface(rows: bool):
         empty = int(1)
         if scan == 1:
             start = neighbor_start[i]
-            k = start + lane
-            end = start + neighbor_count[i]
+            k = start + lane * params.neighbor_stride
+            end = start + neighbor_count[i] * params.neighbor_stride
             while k < end:
                 xj = particle_x[neighbor_index[k]]
                 if wp.length(xj - xi) < 1.41421356 * dx:
                     if wp.length(xj - target) < dx:
                         empty = 0
-                k += stride
+                k += stride * params.neighbor_stride
         if wp.static(rows):
             empty = wp.tile_extract(wp.tile_min(wp.tile(empty)), 0)
         if lane == 0:

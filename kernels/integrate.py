@@ -63,7 +63,7 @@ def integrate_positions(
     x_new = xi + dt * vi
     half = 0.5 * params.spacing
     start = neighbor_start[i]
-    for k in range(start, start + neighbor_count[i]):
+    for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
         j = neighbor_index[k]
         if j >= params.fluid_count:
             w = j - params.fluid_count

@@ -1,13 +1,24 @@
-"""Neighbour search: wp.HashGrid query into a compact per-step neighbour list (CSR).
+"""Neighbour search: wp.HashGrid query into a per-step neighbour list.
 
 count -> exclusive scan (wp.utils.array_scan) -> fill.  Lists hold every particle (fluid or wall)
-within the support radius of a fluid particle, the particle itself excluded.  ``brute_force_*`` is
-the all-pairs reference the tests compare against.
+within the support radius of a fluid particle, the particle itself excluded.  Two layouts of the same
+rows, in the same order (so every sum over them is the same, bit for bit):
+
+- compact (CSR, stride 1): row i is ``index[start[i] : start[i] + count[i]]``.  Best where one thread
+  walks one row alone (the CPU) or a block of lanes walks it together (the GPU's row kernels).
+- sliced (stride NEIGHBOR_SLICE): the rows of particles i = 32 c .. 32 c + 31 are interleaved, entry m of
+  row i at ``start[i] + 32 m``, each slice as wide as its longest row.  A GPU warp of thread kernels then
+  reads one contiguous 128-byte line per neighbour step instead of 32 lines ~300 bytes apart (each thread
+  streaming its own row thrashes L1 at full occupancy).  The padding is the slice's spread of counts.
+
+``brute_force_*`` is the all-pairs reference the tests compare against.
 """
 
 import warp as wp
 
 wp.set_module_options({"enable_backward": False})
+
+NEIGHBOR_SLICE = 32  # rows per slice of the sliced layout: one warp
 
 
 @wp.kernel
@@ -38,6 +49,7 @@ def fill_neighbors(
     particle_x: wp.array(dtype=wp.vec3),
     radius: float,
     neighbor_start: wp.array(dtype=wp.int32),
+    stride: int,
     capacity: int,
     # outputs
     neighbor_index: wp.array(dtype=wp.int32),
@@ -56,9 +68,35 @@ def fill_neighbors(
             if wp.dot(d, d) < r2:
                 if k < capacity:
                     neighbor_index[k] = j
-                k += 1
-    if k > capacity:
+                k += stride
+    if k - stride >= capacity:
         neighbor_count[i] = 0  # a row that does not fit is emptied: later passes never read past the list
+
+
+@wp.kernel
+def size_neighbor_slices(
+    neighbor_count: wp.array(dtype=wp.int32),
+    row_count: int,
+    # outputs
+    slice_size: wp.array(dtype=wp.int32),
+):
+    # entries of slice c: NEIGHBOR_SLICE times its longest row
+    c = wp.tid()
+    first = c * NEIGHBOR_SLICE
+    width = int(0)
+    for r in range(first, wp.min(first + NEIGHBOR_SLICE, row_count)):
+        width = wp.max(width, neighbor_count[r])
+    slice_size[c] = width * NEIGHBOR_SLICE
+
+
+@wp.kernel
+def start_neighbor_slices(
+    slice_start: wp.array(dtype=wp.int32),
+    # outputs
+    neighbor_start: wp.array(dtype=wp.int32),
+):
+    i = wp.tid()
+    neighbor_start[i] = slice_start[i / NEIGHBOR_SLICE] + i % NEIGHBOR_SLICE
 
 
 @wp.kernel

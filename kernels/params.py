@@ -18,6 +18,9 @@ class SphParams:
     viscosity: float  # dynamic viscosity mu [Pa s]
     eta2: float  # (0.01 h)^2 [m^2], regularises 1/r^2 in Laplacian-type sums
     gravity: wp.vec3  # [m/s^2]
+    # slot of neighbour m of particle i: neighbor_start[i] + m * neighbor_stride (1: compact rows, CSR;
+    # NEIGHBOR_SLICE on the GPU's thread kernels: rows interleaved in slices, see kernels/neighbors.py)
+    neighbor_stride: int
 
 
 # Neighbour passes come in two forms.  The row kernel runs one block of ROW_LANES threads per particle:

@@ -124,8 +124,8 @@ def _make_compute_ppe_system(rows: bool):
         dirichlet = float(0.0)
         if not surface:
             start = neighbor_start[i]
-            k = start + lane
-            end = start + neighbor_count[i]
+            k = start + lane * params.neighbor_stride
+            end = start + neighbor_count[i] * params.neighbor_stride
             while k < end:
                 j = neighbor_index[k]
                 xj = particle_x[j]
@@ -145,7 +145,7 @@ def _make_compute_ppe_system(rows: bool):
                 else:
                     wn = wall_normal[j - params.fluid_count]
                     wall += a * wall_ghost_offset(xi, ui, grad_prev, xj, wn, rho0, dt, True, g_mag)
-                k += stride
+                k += stride * params.neighbor_stride
         if wp.static(rows):
             div = wp.tile_extract(wp.tile_sum(wp.tile(div)), 0)
             diag = wp.tile_extract(wp.tile_sum(wp.tile(diag)), 0)
@@ -208,8 +208,8 @@ def _make_apply_ppe_operator(rows: bool):
         if not surface:
             xi = particle_x[i]
             start = neighbor_start[i]
-            k = start + lane
-            end = start + neighbor_count[i]
+            k = start + lane * params.neighbor_stride
+            end = start + neighbor_count[i] * params.neighbor_stride
             while k < end:
                 j = neighbor_index[k]
                 if j < params.fluid_count:
@@ -220,7 +220,7 @@ def _make_apply_ppe_operator(rows: bool):
                     if particle_free_surface[j] == 0:
                         pj = pressure[j]
                     acc += a * (pi - pj)
-                k += stride
+                k += stride * params.neighbor_stride
         if wp.static(rows):
             acc = wp.tile_extract(wp.tile_sum(wp.tile(acc)), 0)
         if lane == 0:
@@ -264,8 +264,8 @@ def _make_solve_jacobi_sweep(rows: bool):
         if not surface:
             xi = particle_x[i]
             start = neighbor_start[i]
-            k = start + lane
-            end = start + neighbor_count[i]
+            k = start + lane * params.neighbor_stride
+            end = start + neighbor_count[i] * params.neighbor_stride
             while k < end:
                 j = neighbor_index[k]
                 if j < params.fluid_count:
@@ -274,7 +274,7 @@ def _make_solve_jacobi_sweep(rows: bool):
                         r = wp.length(rij)
                         a = ppe_coefficient(rij, r, params)
                         off += a * pressure_in[j]
-                k += stride
+                k += stride * params.neighbor_stride
         if wp.static(rows):
             off = wp.tile_extract(wp.tile_sum(wp.tile(off)), 0)
         if lane == 0:
@@ -311,7 +311,7 @@ def apply_ppe_operator_cached(
         return
     acc = float(0.0)
     start = neighbor_start[i]
-    for k in range(start, start + neighbor_count[i]):
+    for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
         j = neighbor_index[k]
         if j < params.fluid_count:
             pj = float(0.0)
@@ -342,7 +342,7 @@ def solve_jacobi_sweep_cached(
         return
     off = float(0.0)
     start = neighbor_start[i]
-    for k in range(start, start + neighbor_count[i]):
+    for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
         j = neighbor_index[k]
         if j < params.fluid_count:
             if particle_free_surface[j] == 0:
@@ -467,8 +467,8 @@ def _make_apply_pressure_correction(rows: bool):
         grad_prev = particle_pressure_grad[i]
         g = wp.vec3(0.0)
         start = neighbor_start[i]
-        k = start + lane
-        end = start + neighbor_count[i]
+        k = start + lane * params.neighbor_stride
+        end = start + neighbor_count[i] * params.neighbor_stride
         while k < end:
             j = neighbor_index[k]
             xj = particle_x[j]
@@ -481,7 +481,7 @@ def _make_apply_pressure_correction(rows: bool):
                 wn = wall_normal[j - params.fluid_count]
                 dp = wall_ghost_offset(xi, ui, grad_prev, xj, wn, rho0, dt, two_sided, g_mag)
             g += params.volume * dp * cubic_grad(rij, r, params.support, params.kernel_norm)
-            k += stride
+            k += stride * params.neighbor_stride
         if wp.static(rows):
             g = wp.tile_extract(wp.tile_sum(wp.tile(g, preserve_type=True)), 0)
         if lane == 0:

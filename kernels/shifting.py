@@ -39,14 +39,14 @@ def _make_apply_shifting(rows: bool):
         if particle_free_surface[i] != 0:
             near = 1
         start = neighbor_start[i]
-        k = start + lane
-        end = start + neighbor_count[i]
+        k = start + lane * params.neighbor_stride
+        end = start + neighbor_count[i] * params.neighbor_stride
         while k < end:
             j = neighbor_index[k]
             if j < params.fluid_count:
                 if particle_free_surface[j] != 0:
                     near = 1
-            k += stride
+            k += stride * params.neighbor_stride
         if wp.static(rows):
             near = wp.tile_extract(wp.tile_max(wp.tile(near)), 0)
         if lane == 0:

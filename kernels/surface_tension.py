@@ -69,7 +69,7 @@ def compute_normals(
     xi = particle_x[i]
     n = wp.vec3(0.0)
     start = neighbor_start[i]
-    for k in range(start, start + neighbor_count[i]):
+    for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
         j = neighbor_index[k]
         if j < params.fluid_count:
             rij = xi - particle_x[j]
@@ -101,7 +101,7 @@ def eval_surface_tension_akinci(
     h = params.support
     acc = wp.vec3(0.0)
     start = neighbor_start[i]
-    for k in range(start, start + neighbor_count[i]):
+    for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
         j = neighbor_index[k]
         rij = xi - particle_x[j]
         r = wp.length(rij)
@@ -147,7 +147,7 @@ def compute_surface_curvature(
         div_n = float(0.0)
         div_x = float(0.0)
         start = neighbor_start[i]
-        for k in range(start, start + neighbor_count[i]):
+        for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
             j = neighbor_index[k]
             if j < params.fluid_count:
                 nj = particle_normal[j]
@@ -186,7 +186,7 @@ def smooth_surface_pressure(
     num = w0 * surface_pressure_in[i]
     den = w0
     start = neighbor_start[i]
-    for k in range(start, start + neighbor_count[i]):
+    for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
         j = neighbor_index[k]
         if j < params.fluid_count:
             if particle_free_surface[j] != 0:

@@ -34,8 +34,8 @@ def _make_eval_viscosity_morris(rows: bool):
         coeff = 2.0 * params.viscosity * params.volume / params.rest_density
         acc = wp.vec3(0.0)
         start = neighbor_start[i]
-        k = start + lane
-        end = start + neighbor_count[i]
+        k = start + lane * params.neighbor_stride
+        end = start + neighbor_count[i] * params.neighbor_stride
         while k < end:
             j = neighbor_index[k]
             rij = xi - particle_x[j]
@@ -44,7 +44,7 @@ def _make_eval_viscosity_morris(rows: bool):
             if j < params.fluid_count:
                 vj = particle_v[j]
             acc += coeff * laplacian_factor(rij, r, params.support, params.kernel_norm, params.eta2) * (vi - vj)
-            k += stride
+            k += stride * params.neighbor_stride
         if wp.static(rows):
             acc = wp.tile_extract(wp.tile_sum(wp.tile(acc, preserve_type=True)), 0)
         if lane == 0:

@@ -38,7 +38,7 @@ def nearest_wall_particle(
     best = int(-1)
     best_d = float(1.0e30)
     start = neighbor_start[i]
-    for k in range(start, start + neighbor_count[i]):
+    for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
         j = neighbor_index[k]
         if j >= params.fluid_count:
             w = j - params.fluid_count
@@ -105,7 +105,8 @@ def add_wall_image_normals(
     xi = particle_x[i]
     n = wp.vec3(0.0)
     start = neighbor_start[i]
-    for k in range(start - 1, start + neighbor_count[i]):
+    ns = params.neighbor_stride
+    for k in range(start - ns, start + neighbor_count[i] * ns, ns):
         j = i
         if k >= start:
             j = neighbor_index[k]
@@ -168,7 +169,8 @@ def mirrored_surface_curvature(
         div_n = float(0.0)
         div_x = float(0.0)
         start = neighbor_start[i]
-        for k in range(start - 1, start + neighbor_count[i]):
+        ns = params.neighbor_stride
+        for k in range(start - ns, start + neighbor_count[i] * ns, ns):
             j = i
             if k >= start:
                 j = neighbor_index[k]

@@ -122,7 +122,8 @@ def eval_contact_force_breinlinger(
     szz = float(0.0)
     szs = float(0.0)
     start = neighbor_start[i]
-    for k in range(start - 1, start + neighbor_count[i]):
+    ns = params.neighbor_stride
+    for k in range(start - ns, start + neighbor_count[i] * ns, ns):
         j = i
         if k >= start:
             j = neighbor_index[k]
@@ -151,7 +152,7 @@ def eval_contact_force_breinlinger(
         line = dx
     force = sigma * (solid_cos[wall_solid[w]] - cos_dyn) * line
     wsum = cubic_w(0.0, params.support, params.kernel_norm)
-    for k in range(start, start + neighbor_count[i]):
+    for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
         j = neighbor_index[k]
         if j < params.fluid_count:
             wsum += cubic_w(wp.length(xi - particle_x[j]), params.support, params.kernel_norm)
@@ -178,7 +179,7 @@ def spread_contact_force(
     if contact_wall[j] >= 0:
         f += cubic_w(0.0, params.support, params.kernel_norm) * contact_force[j]
     start = neighbor_start[j]
-    for k in range(start, start + neighbor_count[j]):
+    for k in range(start, start + neighbor_count[j] * params.neighbor_stride, params.neighbor_stride):
         i = neighbor_index[k]
         if i < params.fluid_count:
             if contact_wall[i] >= 0:
@@ -215,7 +216,7 @@ def eval_adhesion_akinci(
     h = params.support
     acc = wp.vec3(0.0)
     start = neighbor_start[i]
-    for k in range(start, start + neighbor_count[i]):
+    for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
         j = neighbor_index[k]
         if j >= params.fluid_count:
             beta = solid_adhesion[wall_solid[j - params.fluid_count]]

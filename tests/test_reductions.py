@@ -1,0 +1,38 @@
+"""The allocation-free scan and dot product (a GPU's captured frame loop holds them; dropsph_warp/reductions.py)
+equal numpy's, on the CPU device, across tile boundaries and past one block of tile totals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import warp as wp
+
+from dropsph_warp.kernels.reductions import REDUCE_TILE
+from dropsph_warp.reductions import DeviceDot, DeviceScan
+
+# empty, one, a tile -1 / exact / +1, several tiles, more than REDUCE_TILE tiles (the totals' scan loops)
+SIZES = [0, 1, REDUCE_TILE - 1, REDUCE_TILE, REDUCE_TILE + 1, 7 * REDUCE_TILE + 5, REDUCE_TILE * REDUCE_TILE + 77]
+
+
+@pytest.mark.parametrize("n", SIZES)
+def test_device_scan_equals_numpy(n):
+    values = np.random.default_rng(n).integers(0, 90, size=n).astype(np.int32)
+    a = wp.array(values, dtype=wp.int32, device="cpu")
+    out = wp.full(n, -1, dtype=wp.int32, device="cpu")
+    scan = DeviceScan("cpu")
+    scan.exclusive(a, out)
+    want = np.concatenate([[0], np.cumsum(values)[:-1]]).astype(np.int32) if n else values
+    np.testing.assert_array_equal(out.numpy(), want)
+    scan.exclusive(a, out)  # buffers reused: the same again
+    np.testing.assert_array_equal(out.numpy(), want)
+
+
+@pytest.mark.parametrize("n", SIZES)
+def test_device_dot_equals_numpy(n):
+    rng = np.random.default_rng(100 + n)
+    x, y = rng.normal(size=n).astype(np.float32), rng.normal(size=n).astype(np.float32)
+    out = wp.full(1, 123.0, dtype=float, device="cpu")
+    dot = DeviceDot("cpu")
+    dot(wp.array(x, dtype=float, device="cpu"), wp.array(y, dtype=float, device="cpu"), out)
+    want = float(np.dot(x.astype(np.float64), y.astype(np.float64)))
+    assert abs(float(out.numpy()[0]) - want) <= 1e-6 * max(1.0, float(np.abs(x * y).sum()))
