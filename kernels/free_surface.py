@@ -8,9 +8,13 @@ Two tests (walls count as neighbours in both):
   n_i = -grad C_i / |grad C_i|.  It catches particles a divergence threshold misses, such as the top
   row along a wall whose particles fill part of the support.
 
-A particle whose SPH density is at least 0.95 rho0 has a full support and is never flagged: the cubic
-spline's gradient vanishes at r -> 0, so a clump of particles has a small div r although it is dense,
-and making it a p = 0 Dirichlet row would let the clump collapse further.
+A particle whose SPH density is at least 0.95 rho0 and whose support holds at least
+``INTERIOR_MIN_FILL`` of a lattice's neighbour count is interior and never flagged: the cubic spline's
+gradient vanishes at r -> 0, so a clump of particles has a small div r although it is dense, and making
+it a p = 0 Dirichlet row would let the clump collapse further.  The count matters where a few particles
+are squeezed together away from the bulk (the tip of a jet, a collapsing sheet): dense, but with no
+surface neighbour such a clump is an island of interior rows that no Dirichlet value reaches, a singular
+PPE (a 3D sheet's collapse jet blew up there: 11 particles 0.3 dx apart, CG to p ~ 1e26 Pa).
 """
 
 import warp as wp
@@ -18,6 +22,8 @@ import warp as wp
 from .params import SphParams, row_kernel_pair
 
 wp.set_module_options({"enable_backward": False})
+
+INTERIOR_MIN_FILL = 0.4  # of the lattice neighbour count: a flat free surface's particles have ~0.5
 
 
 def _make_compute_free_surface(rows: bool):
@@ -49,7 +55,12 @@ def _make_compute_free_surface(rows: bool):
         dx = params.spacing
         xi = particle_x[i]
         target = xi
-        if particle_density[i] >= 0.95 * params.rest_density:
+        ratio = params.support / params.spacing
+        lattice_count = 3.14159265 * ratio * ratio
+        if params.dimension == 3:
+            lattice_count = 4.18879020 * ratio * ratio * ratio
+        full = float(neighbor_count[i]) >= INTERIOR_MIN_FILL * lattice_count
+        if particle_density[i] >= 0.95 * params.rest_density and full:
             flag = 0
         elif div < threshold:
             flag = 1
