@@ -166,7 +166,7 @@ def _emit(rows: list, row: dict) -> None:
     print(json.dumps({"rows": [row]}), flush=True)
 
 
-def role_new(sizes, device, folder: Path, dump: Path | None) -> list[dict]:
+def role_new(sizes, device, folder: Path, dump: Path | None, term_savings: bool = True) -> list[dict]:
     import warp as wp
 
     from dropsph_warp import Simulation
@@ -252,7 +252,7 @@ def role_new(sizes, device, folder: Path, dump: Path | None) -> list[dict]:
         wp.synchronize_device(device)
     if dump is not None:
         _emit(rows, _parity_new(device, folder, dump))
-    for n_target in sizes:
+    for n_target in sizes if term_savings else ():
         if n_target >= 1e5:
             for row in _term_savings(n_target, device, folder):
                 _emit(rows, row)
@@ -554,7 +554,7 @@ def main(argv=None) -> int:
     ap.add_argument("--tag", default="latest")
     ap.add_argument("--out", type=Path, default=None, help="folder for the JSON/PNG (default benchmarks/results)")
     ap.add_argument("--cpu-frames", type=int, default=2)
-    ap.add_argument("--skip", nargs="*", default=[], help="roles to skip: new old sph cpu")
+    ap.add_argument("--skip", nargs="*", default=[], help="roles or parts to skip: new old sph cpu terms")
     ap.add_argument("--role-timeout", type=float, default=240.0, help="seconds per engine process")
     ap.add_argument("--role", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--folder", type=Path, default=None, help=argparse.SUPPRESS)
@@ -569,7 +569,7 @@ def main(argv=None) -> int:
         wp.config.log_level = 30
         wp.init()
         if args.role == "new":
-            role_new(args.sizes, args.device, args.folder, args.dump)
+            role_new(args.sizes, args.device, args.folder, args.dump, term_savings="terms" not in args.skip)
         elif args.role == "old":
             role_old(args.sizes, args.device, args.folder, args.dump)
         elif args.role == "sph":
@@ -593,6 +593,8 @@ def main(argv=None) -> int:
         folder.mkdir()
         dump.mkdir()
         common = ["--device", args.device, "--sizes", *sizes, "--folder", str(folder), "--dump", str(dump)]
+        if "terms" in args.skip:
+            common += ["--skip", "terms"]
         card = device_name(args.device)
 
         def save():  # after every role, so a run cut short keeps what it measured

@@ -7,8 +7,8 @@ Reynolds numbers (We = rho U^2 D0 / sigma, Re = rho U D0 / mu), gravity off so o
 surface tension by the Laplace-pressure model, no wetting model by default (``--set
 'physics.wetting="contact_angle"'`` gives theta = 90 deg by wall images; without it the wall is left out of
 the colour normals, which a sessile drop sees as non-wetting, README "Wetting"; the impact's beta_max
-differs by < 10 % between the two, because its lamella floats: see README "Where the model still misses").  The Reynolds numbers
-keep K = sqrt(We) Re^(1/4) < 57.7 (deposition, no splashing) and stay where the Laplace-pressure model is
+differs by < 10 % between the two, because its lamella floats: see README "Where the model still misses").
+The Reynolds numbers keep K = sqrt(We) Re^(1/4) < 57.7 (deposition, no splashing) and stay where the Laplace-pressure model is
 stable (mu / sqrt(rho sigma dx) >= ~0.1, see README "Surface tension").  D(t) is measured every 0.1 ms
 with ``metrics.spread_diameter`` (particles within 2 dx of the plate) until 3 D0 / U; beta_max is its
 maximum.  Pass line: beta_max inside the band of the three correlations of
