@@ -8,10 +8,10 @@ surface tension by the Laplace-pressure model, no wetting model by default (``--
 'physics.wetting="contact_angle"'`` gives theta = 90 deg by wall images; without it the wall is left out of
 the colour normals, which a sessile drop sees as non-wetting, README "Wetting"; the impact's beta_max
 differs by < 10 % between the two, because its lamella floats: see README "Where the model still misses").
-The Reynolds numbers keep K = sqrt(We) Re^(1/4) < 57.7 (deposition, no splashing) and stay where the Laplace-pressure model is
-stable (mu / sqrt(rho sigma dx) >= ~0.1, see README "Surface tension").  D(t) is measured every 0.1 ms
-with ``metrics.spread_diameter`` (particles within 2 dx of the plate) until 3 D0 / U; beta_max is its
-maximum.  Pass line: beta_max inside the band of the three correlations of
+The Reynolds numbers keep K = sqrt(We) Re^(1/4) < 57.7 (deposition, no splashing) and stay where the
+Laplace-pressure model is stable (mu / sqrt(rho sigma dx) >= ~0.1, see README "Surface tension").  D(t) is
+measured every 0.1 ms with ``metrics.spread_diameter`` (particles within 2 dx of the plate) until 3 D0 / U;
+beta_max is its maximum.  Pass line: beta_max inside the band of the three correlations of
 ``metrics.beta_max_correlations`` (Pasandideh-Fard 1996, Laan 2014, Scheller & Bousfield 1995), widened
 by +-dx / D0 (the diameter is measured to a particle), and increasing with We.  Prints a table and writes
 benchmarks/results/impact_<device>.json.
