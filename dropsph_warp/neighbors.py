@@ -67,6 +67,18 @@ class NeighborList:
         if self.index.shape[0] < capacity:
             self.index = wp.zeros(capacity, dtype=wp.int32, device=self.device)
 
+    def reserve_rows(self, fluid_count: int) -> None:
+        """Size the per-row arrays (and the sliced layout's per-slice ones) for ``fluid_count`` rows; called
+        by :meth:`build`, and before a graph capture (a captured frame loop may not allocate)."""
+        if self.count.shape[0] != fluid_count:
+            self.count = wp.zeros(fluid_count, dtype=wp.int32, device=self.device)
+            self.start = wp.zeros(fluid_count, dtype=wp.int32, device=self.device)
+        slices = (fluid_count + nk.NEIGHBOR_SLICE - 1) // nk.NEIGHBOR_SLICE
+        if self.sliced and self.slice_size.shape[0] != slices:
+            self.slice_size = wp.zeros(slices, dtype=wp.int32, device=self.device)
+            self.slice_start = wp.zeros(slices, dtype=wp.int32, device=self.device)
+        self._scan.reserve(fluid_count)
+
     def build(self, particle_x: wp.array, fluid_count: int, check=None) -> None:
         """Rebuild the grid over all particles and the lists of the first ``fluid_count`` of them.
 
@@ -74,9 +86,7 @@ class NeighborList:
         ``(needed, flags)`` device arrays for a host-sync-free build (graph capture): the list keeps its
         capacity, ``needed[0]`` gets the total and ``flags`` the overflow error, for the caller to grow it.
         """
-        if self.count.shape[0] != fluid_count:
-            self.count = wp.zeros(fluid_count, dtype=wp.int32, device=self.device)
-            self.start = wp.zeros(fluid_count, dtype=wp.int32, device=self.device)
+        self.reserve_rows(fluid_count)
         self.grid.build(particle_x, self.radius)
         wp.launch(
             nk.count_neighbors,
@@ -88,7 +98,7 @@ class NeighborList:
         if self.sliced:
             sizes, offsets, last_row = self._slice_offsets(fluid_count)
         else:
-            self._scan(self.count, self.start)
+            self._scan.exclusive(self.count, self.start)
             sizes, offsets, last_row = self.count, self.start, fluid_count - 1
         if fluid_count == 0:
             self.total = 0
@@ -133,9 +143,6 @@ class NeighborList:
     def _slice_offsets(self, fluid_count: int):
         """Sliced layout: per-slice sizes, their exclusive scan, and each row's start (on the device)."""
         slices = (fluid_count + nk.NEIGHBOR_SLICE - 1) // nk.NEIGHBOR_SLICE
-        if self.slice_size.shape[0] != slices:
-            self.slice_size = wp.zeros(slices, dtype=wp.int32, device=self.device)
-            self.slice_start = wp.zeros(slices, dtype=wp.int32, device=self.device)
         if slices == 0:
             return self.slice_size, self.slice_start, 0
         wp.launch(
@@ -145,7 +152,7 @@ class NeighborList:
             outputs=[self.slice_size],
             device=self.device,
         )
-        self._scan(self.slice_size, self.slice_start)
+        self._scan.exclusive(self.slice_size, self.slice_start)
         wp.launch(
             nk.start_neighbor_slices,
             dim=fluid_count,

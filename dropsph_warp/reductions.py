@@ -80,11 +80,21 @@ class DeviceDot:
         )
 
 
-def make_scan(device: str):
-    """The exclusive scan for ``device``: ``f(values, out)``."""
+class HostScan:
+    """``wp.utils.array_scan`` behind :class:`DeviceScan`'s interface (the CPU device's scan)."""
+
+    def reserve(self, n: int) -> None:
+        """Nothing to size."""
+
+    def exclusive(self, values: wp.array, out: wp.array) -> None:
+        wp.utils.array_scan(values, out, inclusive=False)
+
+
+def make_scan(device: str) -> DeviceScan | HostScan:
+    """The exclusive scan for ``device``: ``.exclusive(values, out)``, ``.reserve(n)``."""
     if wp.get_device(device).is_cuda:
-        return DeviceScan(device).exclusive
-    return lambda values, out: wp.utils.array_scan(values, out, inclusive=False)
+        return DeviceScan(device)
+    return HostScan()
 
 
 def make_dot(device: str):

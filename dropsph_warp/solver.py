@@ -418,6 +418,7 @@ class Solver:
                 self.grad_p_saved = wp.zeros(n, dtype=wp.vec3, device=self.device)
             nb = self.neighbors
             nb.reserve(self.model.particle_count, max(nb.index.shape[0], int(nb.total * 1.15) + 1024))
+            nb.reserve_rows(n)
             self._ensure_coefficients()
             prepare = getattr(self.pressure_solver, "prepare_capture", None)
             if prepare is not None:

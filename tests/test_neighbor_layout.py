@@ -50,7 +50,7 @@ def test_sliced_rows_are_the_compact_rows_in_order(dimension):
     assert sliced.slots_in_use() == sliced.total and compact.slots_in_use() == compact.total
     # the GPU's allocation-free scan (DeviceScan) builds the same lists
     gpu_style = NeighborList(radius, dimension, "cpu", sliced=True)
-    gpu_style._scan = DeviceScan("cpu").exclusive
+    gpu_style._scan = DeviceScan("cpu")
     gpu_style.build(x, query)
     np.testing.assert_array_equal(gpu_style.start.numpy(), start)
     assert all(np.array_equal(a, b) for a, b in zip(gpu_style.rows(), rows_s, strict=True))
