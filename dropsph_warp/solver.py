@@ -475,7 +475,19 @@ class Solver:
         steps = iterations = guard = unconverged = 0
         max_speed = 0.0
         while True:
-            wp.capture_launch(graph)
+            try:
+                wp.capture_launch(graph)
+            except RuntimeError as exc:
+                # CUDA instantiates a graph at its first launch, before anything runs: the H100 (Warp 1.19,
+                # CUDA 13.4) captured the frame loop but refused to instantiate it ("invalid argument").
+                # Nothing has moved yet, so a simpler graph can take the frame over.
+                if steps > 0:
+                    raise
+                fallback = "step" if loop else "eager"
+                warnings.warn(f"{self.graph_mode} graph launch failed ({exc}); using {fallback} mode", stacklevel=2)
+                self.graph_mode = fallback
+                self._graphs.clear()
+                return self.run_frame(a, b, time, target)
             scalars = self.scalars.numpy()
             flags = self.flags.numpy()
             steps += int(flags[stk.STEPS])

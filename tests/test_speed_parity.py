@@ -61,6 +61,26 @@ def test_graph_modes_equal_eager_steps(mode):
     _assert_same_frames(eager, graph)
 
 
+def test_graph_that_cannot_be_instantiated_falls_back(monkeypatch):
+    """CUDA instantiates a graph at its first launch; the H100 captured the frame loop but refused to instantiate
+    it ("invalid argument"). Nothing has run then, so the frame falls back to a graph per step, same results."""
+    eager, graph = _pair([])
+    graph.solver.graph_mode = "loop"
+    real = wp.capture_launch
+    refused = []
+
+    def launch(g, *args, **kwargs):
+        if not refused:
+            refused.append(g)
+            raise RuntimeError("Graph creation error: Warp CUDA error 1: invalid argument")
+        return real(g, *args, **kwargs)
+
+    monkeypatch.setattr(wp, "capture_launch", launch)
+    with pytest.warns(UserWarning, match="loop graph launch failed"):
+        _assert_same_frames(eager, graph)
+    assert refused and graph.solver.graph_mode == "step"
+
+
 @pytest.mark.parametrize("mode", ["loop", "step"])
 def test_graph_convergence_loop_equals_host_loop(mode):
     """The Jacobi PPE to a tolerance: the device's capture_while/capture_if loop stops where the host's does."""
