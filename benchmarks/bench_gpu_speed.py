@@ -166,6 +166,10 @@ def _emit(rows: list, row: dict) -> None:
     print(json.dumps({"rows": [row]}), flush=True)
 
 
+def _ratio(a, b) -> float:
+    return a / b if b else math.nan
+
+
 def role_new(sizes, device, folder: Path, dump: Path | None, term_savings: bool = True) -> list[dict]:
     import warp as wp
 
@@ -195,10 +199,13 @@ def role_new(sizes, device, folder: Path, dump: Path | None, term_savings: bool 
         auto_sliced = solver.neighbors.sliced
         pairs = int(solver.neighbors.count.numpy().sum())
         slots = {}
+        start = sim.state_dict()  # every form is timed from this same state (the drop spreads as it runs)
         for variant, use_rows, cache, sliced in VARIANTS:
             if graph_error is not None:
                 break
             try:
+                sim.load_state_dict(start)
+                a, b = sim._state, sim._next
                 solver.set_row_kernels(use_rows)
                 solver.set_sliced_neighbors(sliced)
                 solver.set_coefficient_cache(cache)
@@ -209,7 +216,7 @@ def role_new(sizes, device, folder: Path, dump: Path | None, term_savings: bool 
 
                 step_s, reps = _timed(replay, device, min_time=1.0, min_reps=2, max_reps=100)
                 graph[variant] = (step_s / chunk, reps * chunk)
-                slots[variant] = solver.neighbors.slots_in_use()
+                slots[variant] = (solver.neighbors.slots_in_use(), int(solver.neighbors.count.numpy().sum()))
             except Exception as exc:  # noqa: BLE001  keep the eager numbers
                 graph_error = f"{type(exc).__name__}: {exc}"
         _sync(device)
@@ -223,7 +230,7 @@ def role_new(sizes, device, folder: Path, dump: Path | None, term_savings: bool 
             "fluid": sim.fluid_count,
             "boundary": sim.model.boundary_count,
             "neighbors_per_fluid": pairs / max(sim.fluid_count, 1),
-            "sliced_slots_per_pair": slots.get("threads_sliced", math.nan) / max(pairs, 1),
+            "sliced_slots_per_pair": _ratio(*slots.get("threads_sliced", (math.nan, 1))),
             "graph_step_ms": graph_s * 1e3,
             "graph_steps_per_s": 1.0 / graph_s,
             "graph_particle_steps_per_s": sim.fluid_count / graph_s,

@@ -66,14 +66,17 @@ class Solver:
     check (comparable timings).
     row_kernels: run the neighbour passes as row kernels (a block of threads per particle,
     kernels/params.py) or thread-per-particle; None picks rows on a GPU below ``ROW_KERNEL_MAX_PARTICLES``
-    fluid particles (measured crossover, benchmarks/bench_gpu_speed.py) and threads on the CPU.
-    cache_ppe_coefficients: store a_ij per neighbour once per step for the PPE operator and sweeps (4 bytes
-    per list entry); None: on the CPU (arithmetic-bound passes) only.
+    fluid particles (benchmarks/bench_gpu_speed.py) and threads on the CPU.
     sliced_neighbors: lay the neighbour rows out in warp-wide slices (:class:`NeighborList`); None: on a GPU
     with thread kernels (coalesced row reads), compact rows otherwise.  The same sums either way.
+    cache_ppe_coefficients: store a_ij per neighbour once per step for the PPE operator and sweeps (4 bytes
+    per list entry); None: on the CPU (arithmetic-bound passes) and with sliced rows on a GPU (the cache is
+    read like the list: coalesced with slices, one more strided stream without).
     """
 
-    ROW_KERNEL_MAX_PARTICLES = 30_000  # H100: rows win at 1e4 (1.23 vs 1.90 ms), threads at 1e5 (3.31 vs 3.88)
+    # H100, graph step at 1e4 fluid particles: rows 1.23 ms, compact-row threads 1.92 ms, but sliced-row threads
+    # with the a_ij cache 0.58 ms (1e6: 39.5 / 35.3 / 16.8 ms), so the automatic choice never takes rows now
+    ROW_KERNEL_MAX_PARTICLES = 0
 
     def __init__(
         self,
@@ -99,9 +102,8 @@ class Solver:
         self.launched: list[str] = [] if record_launches else None
         self.row_kernels = row_kernels
         self.sliced_neighbors = sliced_neighbors
-        if cache_ppe_coefficients is None:
-            cache_ppe_coefficients = not wp.get_device(self.device).is_cuda
-        self.cache_ppe_coefficients = cache_ppe_coefficients
+        self._auto_cache = cache_ppe_coefficients is None
+        self.cache_ppe_coefficients = bool(cache_ppe_coefficients)
         self.ppe_coefficients = None
         d = self.device
         self.scalars = wp.zeros(stk.SCALAR_COUNT, dtype=wp.float64, device=d)
@@ -133,10 +135,15 @@ class Solver:
         self._choose_neighbor_layout()
 
     def _choose_neighbor_layout(self) -> None:
+        cuda = wp.get_device(self.device).is_cuda
         sliced = self.sliced_neighbors
         if sliced is None:
-            sliced = wp.get_device(self.device).is_cuda and not self.rows
+            sliced = cuda and not self.rows
         self.neighbors.sliced = sliced
+        if self._auto_cache:
+            self.cache_ppe_coefficients = not cuda or sliced
+        if not self.cache_ppe_coefficients:
+            self.ppe_coefficients = None
 
     def set_row_kernels(self, rows: bool) -> None:
         """Switch between row and thread-per-particle kernels (drops captured graphs)."""
@@ -152,6 +159,7 @@ class Solver:
 
     def set_coefficient_cache(self, on: bool) -> None:
         """Switch the a_ij cache of the PPE on or off (drops captured graphs)."""
+        self._auto_cache = False
         self.cache_ppe_coefficients = on
         if not on:
             self.ppe_coefficients = None
