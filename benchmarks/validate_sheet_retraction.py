@@ -15,8 +15,10 @@ the sheet into a jet); speed: a least-squares line through the rim positions in 
 The rim position of a few particles is noisy (the rim's own capillary oscillation), so the force is also
 measured directly: the edge pulls the half x > 0 of the sheet with 2 sigma per unit edge length, so its
 x momentum P falls at dP/dt = -2 sigma (2D, per unit depth) or -2 sigma L (3D, edge length L), and
-sigma_eff = -(dP/dt) / (2 L) from a line through P(t) in the window is the tension the sheet's model
-exerts (sigma_eff / sigma = 1: right; a monolayer without curvature would give 0).
+sigma_eff = -(dP/dt) / (2 L) from a line through P(t) over 0.1-0.6 ms is the tension the sheet's model
+exerts (sigma_eff / sigma = 1: right; a monolayer without curvature would give 0).  Later the force turns
+erratic (the rim sheds drops, the sheet buckles; in 3D the corners collapse into a jet), so only this early
+window is a measurement; the rim speed is reported beside it and is the noisier of the two.
 Laplace-pressure surface tension, sigma = 0.07 N/m, mu = 0.01 Pa s, rho = 1000 kg/m^3.
 Prints a table, writes benchmarks/results/sheet_retraction_<tag>.json (and .png with matplotlib).
 """
@@ -36,7 +38,9 @@ SCENES = Path(__file__).resolve().parents[1] / "scenes"
 SIGMA = 0.07  # N/m
 DENSITY = 1000.0  # kg/m^3
 VISCOSITY = 0.01  # Pa s
-# (dimension, thickness e [m], spacing dx [m], sheet length or side in e, fit window [s], duration [s])
+# the force is fitted early, before the sheet's later deformation (rim pinch-off, corner collapse in 3D)
+FORCE_WINDOW = (0.1e-3, 0.6e-3)  # s
+# (dimension, thickness e [m], spacing dx [m], sheet length or side in e, rim-speed window [s], duration [s])
 CASES = (
     (2, 4e-4, 2e-4, 20.0, (1.0e-3, 3.0e-3), 3.0e-3),
     (2, 4e-4, 1e-4, 20.0, (1.0e-3, 3.0e-3), 3.0e-3),
@@ -105,7 +109,8 @@ def retract(dimension, e, dx, length_over_e, window, duration, device) -> dict:
     fit = inside.sum() >= 3
     speed = float(-np.polyfit(t[inside], r[inside], 1)[0]) if fit else float("nan")
     edge = 1.0 if dimension == 2 else length
-    force = float(-np.polyfit(t[inside], np.asarray(momenta)[inside], 1)[0]) if fit else float("nan")
+    early = (t >= FORCE_WINDOW[0] - 1e-12) & (t <= FORCE_WINDOW[1] + 1e-12)
+    force = float(-np.polyfit(t[early], np.asarray(momenta)[early], 1)[0]) if early.sum() >= 3 else float("nan")
     return {
         "dimension": dimension,
         "thickness_m": e,
@@ -123,6 +128,7 @@ def retract(dimension, e, dx, length_over_e, window, duration, device) -> dict:
         "wall_s": wall,
         "error": error,
         "rim_history_mm": [float(v * 1e3) for v in r],
+        "momentum_history": momenta,
         "time_ms": [float(v * 1e3) for v in t],
     }
 
