@@ -72,6 +72,21 @@ def launch_rows(kernel, n: int, inputs, outputs, device, rows: bool) -> None:
         wp.launch(kernel.dropsph_plain, dim=n, inputs=inputs, outputs=list(outputs), device=device)
 
 
+class _CapturedSolve:
+    """What the two solvers' graph-capturable solves share: their buffers allocated before a capture."""
+
+    WORK: tuple[str, ...] = ()
+    CONTROL: dict = {}
+
+    def prepare_capture(self, n: int) -> None:
+        """Allocate what ``solve_captured`` uses for ``n`` rows (a conditional graph body cannot)."""
+        self.ws.ensure(n, self.WORK)
+        self.dots.reserve(n)
+        if self._ctrl is None:
+            for name, (size, dtype) in self.CONTROL.items():
+                setattr(self, name, wp.zeros(size, dtype=dtype, device=self.device))
+
+
 class _Workspace:
     def __init__(self, device: str):
         self.device = device
@@ -108,7 +123,7 @@ class _Dots:
         return math.sqrt(max(self.host(a, a), 0.0))
 
 
-class JacobiSolver:
+class JacobiSolver(_CapturedSolve):
     """Relaxed Jacobi sweeps p <- (1-w) p + w (b + sum a_ij p_j) / a_ii, ping-pong buffers.
 
     The residual is checked every ``check_every`` sweeps (one extra operator application).
@@ -135,22 +150,15 @@ class JacobiSolver:
         self.dots = _Dots(device)
         self._ctrl = None
 
-    def prepare_capture(self, n: int) -> None:
-        """Allocate what :meth:`solve_captured` uses for ``n`` rows (a conditional graph body cannot)."""
-        self.ws.ensure(n, ("other", "ap", "res"))
-        self.dots.reserve(n)
-        if self._ctrl is None:
-            d = self.device
-            self._red = wp.zeros(2, dtype=float, device=d)
-            self._ctrl = wp.zeros(3, dtype=wp.int32, device=d)
-            self._check = wp.zeros(1, dtype=wp.int32, device=d)
-            self._rel = wp.zeros(1, dtype=wp.float64, device=d)
+    WORK = ("other", "ap", "res")  # scratch vectors of n rows
+    # the captured solve's device scalars: inner products, loop control, sweep counter, relative residual
+    CONTROL = {"_red": (2, float), "_ctrl": (3, wp.int32), "_check": (1, wp.int32), "_rel": (1, wp.float64)}
 
     def solve(self, op: PressureOperator, rhs: wp.array, diag: wp.array, pressure: wp.array) -> SolveResult:
         if self.fixed_iterations is not None:
             return self.solve_fixed(op, rhs, diag, pressure)
         n = op.n
-        self.ws.ensure(n, ("other", "ap", "res"))
+        self.ws.ensure(n, self.WORK)
         b_norm = self.dots.norm(rhs)
         if b_norm == 0.0:
             pressure.zero_()
@@ -210,7 +218,7 @@ class JacobiSolver:
     def solve_fixed(self, op: PressureOperator, rhs: wp.array, diag: wp.array, pressure: wp.array) -> SolveResult:
         """Exactly ``fixed_iterations`` sweeps, no residual check and no host read (graph-capturable).
         The residual is not computed (NaN in the result)."""
-        self.ws.ensure(op.n, ("other", "ap", "res"))
+        self.ws.ensure(op.n, self.WORK)
         cur, nxt = pressure, self.ws.other
         for _ in range(self.fixed_iterations):
             op.launch(pk.solve_jacobi_sweep, [*op.args, rhs, diag, self.relaxation, cur], [nxt])
@@ -225,7 +233,7 @@ class JacobiSolver:
         return self.dots.norm(self.ws.res)
 
 
-class ConjugateGradientSolver:
+class ConjugateGradientSolver(_CapturedSolve):
     """Jacobi-preconditioned conjugate gradients on the symmetric positive definite PPE matrix."""
 
     name = "cg"
@@ -238,21 +246,14 @@ class ConjugateGradientSolver:
         self.dots = _Dots(device)
         self._ctrl = None
 
-    def prepare_capture(self, n: int) -> None:
-        """Allocate what :meth:`solve_captured` uses for ``n`` rows (a conditional graph body cannot)."""
-        self.ws.ensure(n, ("r", "z", "d", "ad"))
-        self.dots.reserve(n)
-        if self._ctrl is None:
-            d = self.device
-            self._red = wp.zeros(5, dtype=float, device=d)
-            self._ctrl = wp.zeros(4, dtype=wp.int32, device=d)
-            self._cg = wp.zeros(4, dtype=wp.float64, device=d)
-            self._rel = wp.zeros(1, dtype=wp.float64, device=d)
+    WORK = ("r", "z", "d", "ad")  # scratch vectors of n rows
+    # the captured solve's device scalars: inner products, loop control, alpha/beta, relative residual
+    CONTROL = {"_red": (5, float), "_ctrl": (4, wp.int32), "_cg": (4, wp.float64), "_rel": (1, wp.float64)}
 
     def solve(self, op: PressureOperator, rhs: wp.array, diag: wp.array, pressure: wp.array) -> SolveResult:
         n = op.n
         ws = self.ws
-        ws.ensure(n, ("r", "z", "d", "ad"))
+        ws.ensure(n, self.WORK)
         b_norm = self.dots.norm(rhs)
         if b_norm == 0.0:
             pressure.zero_()

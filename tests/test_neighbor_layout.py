@@ -92,6 +92,14 @@ CASES = {
 }
 
 
+def _same_two_frames(reference: Simulation, other: Simulation) -> None:
+    for _ in range(2):
+        reference.advance_frame()
+        other.advance_frame()
+    assert other.steps == reference.steps > 4
+    np.testing.assert_array_equal(other.positions(), reference.positions())
+
+
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_step_on_sliced_rows_equals_compact_rows(case):
     spec = load_scene("droplet_on_plate.toml", *SMALL, *CASES[case])
@@ -99,11 +107,7 @@ def test_step_on_sliced_rows_equals_compact_rows(case):
         spec = replace(spec, solids=(), physics=replace(spec.physics, gravity=(0.0, 0.0, 0.0)))
     compact = Simulation(spec, "cpu", sliced_neighbors=False)
     sliced = Simulation(spec, "cpu", sliced_neighbors=True, record_launches=True)
-    for _ in range(2):
-        compact.advance_frame()
-        sliced.advance_frame()
-    assert sliced.steps == compact.steps > 4
-    np.testing.assert_array_equal(sliced.positions(), compact.positions())
+    _same_two_frames(compact, sliced)
     np.testing.assert_array_equal(sliced.velocities(), compact.velocities())
     np.testing.assert_array_equal(sliced.pressure(), compact.pressure())
     assert sliced.solver.neighbors.total >= compact.solver.neighbors.total
@@ -115,11 +119,8 @@ def test_graph_frames_on_sliced_rows_equal_compact_eager_steps():
     spec = load_scene("droplet_on_plate.toml", *SMALL, *CASES["images_jacobi"])
     eager = Simulation(spec, "cpu", sliced_neighbors=False)
     graph = Simulation(spec, "cpu", sliced_neighbors=True, graph=True)
-    for _ in range(2):
-        eager.advance_frame()
-        graph.advance_frame()
-    assert graph.steps == eager.steps > 4
-    np.testing.assert_array_equal(graph.positions(), eager.positions())
+    _same_two_frames(eager, graph)
+    np.testing.assert_array_equal(graph.velocities(), eager.velocities())
 
 
 def test_layout_choice_and_plan():
