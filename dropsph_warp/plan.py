@@ -133,7 +133,7 @@ def describe_plan(spec: SceneSpec) -> str:
             "gather_int  # Morton cell order (numerics.reorder_particles)"
         )
     lines.append(
-        "on a GPU with thread kernels (the automatic form there) the neighbour "
+        "on a GPU with thread kernels (from Solver.ROW_KERNEL_MAX_PARTICLES fluid particles up) the neighbour "
         "stage also launches size_neighbor_slices, start_neighbor_slices (sliced rows: coalesced reads)"
     )
     return "\n".join(lines)

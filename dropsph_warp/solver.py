@@ -74,9 +74,10 @@ class Solver:
     read like the list: coalesced with slices, one more strided stream without).
     """
 
-    # H100, graph step at 1e4 fluid particles: rows 1.23 ms, compact-row threads 1.92 ms, but sliced-row threads
-    # with the a_ij cache 0.58 ms (1e6: 39.5 / 35.3 / 16.8 ms), so the automatic choice never takes rows now
-    ROW_KERNEL_MAX_PARTICLES = 0
+    # H100, session 2: rows win at 1e4 (1.23 vs 1.90 ms), threads at 1e5 (3.31 vs 3.88). Session 4 timed sliced
+    # threads with the a_ij cache at 0.58 ms at 1e4, but on a drop that earlier forms had spread (half the
+    # neighbours), so that is no evidence against rows there; at 1e6 (16.8 vs 39.5 ms) it is
+    ROW_KERNEL_MAX_PARTICLES = 30_000
 
     def __init__(
         self,
