@@ -48,7 +48,7 @@ def wall_ghost_offset(
     rest_density: float,
     dt: float,
     two_sided: bool,
-    gravity_magnitude: float,
+    gravity: wp.vec3,
 ):
     """p_w - p_i: Neumann part along the wall normal, lagged tangential gradient along the wall."""
     normal_speed = wp.dot(ui, nw)
@@ -59,9 +59,11 @@ def wall_ghost_offset(
     if not two_sided:
         # A free-surface particle's own lagged gradient feeds back into itself through its ghosts: a lone
         # particle on a wall kept its gradient and slid at constant speed for ever.  The only tangential
-        # gradient a free surface at a wall sustains is hydrostatic, so it is capped at 2 rho0 |g| (a side
-        # wall's hydrostatic profile passes, a zero-gravity drop gets none).
-        limit = 2.0 * rest_density * gravity_magnitude
+        # gradient a free surface at a wall sustains is hydrostatic, rho0 g along the wall, so it is capped at
+        # 2 rho0 |g_t| with g_t the gravity along this wall (a side wall's hydrostatic profile passes; a floor
+        # or a zero-gravity drop gets none: capped at |g|, a drop resting on a floor gained energy through
+        # this loop and burst after ~17 000 steps).
+        limit = 2.0 * rest_density * wp.length(gravity - wp.dot(gravity, nw) * nw)
         tl = wp.length(tangential)
         if tl > limit:
             tangential = tangential * (limit / tl)
@@ -115,7 +117,6 @@ def _make_compute_ppe_system(rows: bool):
         norm = params.kernel_norm
         vol = params.volume
         rho0 = params.rest_density
-        g_mag = wp.length(params.gravity)
         div = float(0.0)
         diag = float(0.0)
         wall = float(0.0)
@@ -144,7 +145,7 @@ def _make_compute_ppe_system(rows: bool):
                             dirichlet += a * surface_pressure[j]
                 else:
                     wn = wall_normal[j - params.fluid_count]
-                    wall += a * wall_ghost_offset(xi, ui, grad_prev, xj, wn, rho0, dt, True, g_mag)
+                    wall += a * wall_ghost_offset(xi, ui, grad_prev, xj, wn, rho0, dt, True, params.gravity)
                 k += stride * params.neighbor_stride
         if wp.static(rows):
             div = wp.tile_extract(wp.tile_sum(wp.tile(div)), 0)
@@ -463,7 +464,6 @@ def _make_apply_pressure_correction(rows: bool):
         pi = pressure[i]
         rho0 = params.rest_density
         two_sided = particle_free_surface[i] == 0
-        g_mag = wp.length(params.gravity)
         grad_prev = particle_pressure_grad[i]
         g = wp.vec3(0.0)
         start = neighbor_start[i]
@@ -479,7 +479,7 @@ def _make_apply_pressure_correction(rows: bool):
                 dp = pressure[j] - pi
             else:
                 wn = wall_normal[j - params.fluid_count]
-                dp = wall_ghost_offset(xi, ui, grad_prev, xj, wn, rho0, dt, two_sided, g_mag)
+                dp = wall_ghost_offset(xi, ui, grad_prev, xj, wn, rho0, dt, two_sided, params.gravity)
             g += params.volume * dp * cubic_grad(rij, r, params.support, params.kernel_norm)
             k += stride * params.neighbor_stride
         if wp.static(rows):

@@ -138,11 +138,15 @@ def test_fig2_drop_bounces_off_the_plate(runs):
     contact = next(k for k, f in enumerate(frames) if f["min_height"] < 1.5 * dx)
     assert frames[contact]["time"] < 0.03, "the drop must touch the plate before 30 ms"
     assert np.all(vy[: contact + 1] < 0.0), "the drop falls until it touches the plate"
-    # the bounce: after contact the COM stops, turns round (vy > 0) and rises well above its lowest point
-    low = contact + int(np.argmin(h[contact:]))
+    # the bounce: after contact the COM stops, turns round (vy > 0) and rises well above its lowest point; the
+    # first turnaround is that lowest point (the landing after the bounce may settle lower as the drop spreads)
+    up = contact + int(np.argmax(vy[contact:] > 0.0))
+    assert vy[up] > 0.0, "the centre of mass never turns round after contact"
+    low = contact + int(np.argmin(h[contact : up + 1]))
     rising = low + int(np.argmax(vy[low:] > 0.05))
     assert vy[rising] > 0.05, "the centre of mass never moves up after contact"
-    apex = low + int(np.argmax(h[low:]))
+    down = rising + int(np.argmax(vy[rising:] < 0.0))  # the first fall after the rebound
+    apex = low + int(np.argmax(h[low : down + 1]))
     print(
         f"contact {frames[contact]['time'] * 1e3:.0f} ms (com {h[contact] * 1e3:.2f} mm), lowest "
         f"{frames[low]['time'] * 1e3:.0f} ms ({h[low] * 1e3:.2f} mm), apex {frames[apex]['time'] * 1e3:.0f} ms "

@@ -188,9 +188,12 @@ def test_neighbor_overflow_is_flagged_and_safe():
 def test_same_steps_as_engine_before_speed_work(solver):
     """Six adaptive steps of the default scene match the engine before the speed work (main at f316f07,
     generated there on this project's 2-core Xeon CPU; bit for bit on it, 1e-6 dx allowed for another CPU's
-    floating-point contraction). Regenerate (same six steps on the parent commit) only when the physics of
-    these passes changes on purpose."""
-    ref = np.load(DATA / "engine_f316f07_steps.npz")
+    floating-point contraction). Regenerate only when the physics of these passes changes on purpose: it
+    did in session 4, when a free-surface particle's tangential wall gradient became capped by the gravity
+    along that wall (0 on the floor) instead of |g| (CG: 5.9e-4 dx and 8e-4 of p from f316f07's; Jacobi
+    unchanged), so ``engine_floor_cap_steps.npz`` is f316f07's six steps with that change only (the speed
+    paths reproduced ``engine_f316f07_steps.npz``, in the history before this change, bit for bit)."""
+    ref = np.load(DATA / "engine_floor_cap_steps.npz")
     extra = [] if solver == "cg" else ['numerics.pressure_solver="jacobi"', "numerics.pressure_max_iterations=30"]
     spec = load_scene("droplet_on_plate.toml", "numerics.particle_spacing=5e-4", *extra)
     sim = Simulation(spec, "cpu")
