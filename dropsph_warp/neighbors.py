@@ -48,13 +48,18 @@ class NeighborList:
     def slots_in_use(self) -> int:
         """Entries the latest build laid out, padding included (read from the device: also after a graph
         replay, which does not update ``total``)."""
-        if self.sliced:
-            if self.slice_size.shape[0] == 0:
-                return 0
-            return int(self.slice_start.numpy()[-1] + self.slice_size.numpy()[-1])
-        if self.count.shape[0] == 0:
+        sizes, offsets = self._extents()
+        if sizes.shape[0] == 0:
             return 0
-        return int(self.start.numpy()[-1] + self.count.numpy()[-1])
+        last = wp.empty(2, dtype=wp.int32, device=self.device)
+        wp.copy(last, offsets, dest_offset=0, src_offset=sizes.shape[0] - 1, count=1)
+        wp.copy(last, sizes, dest_offset=1, src_offset=sizes.shape[0] - 1, count=1)
+        tail = last.numpy()
+        return int(tail[0] + tail[1])
+
+    def _extents(self) -> tuple[wp.array, wp.array]:
+        """Entries per unit of the layout and their exclusive scan: per slice when sliced, else per row."""
+        return (self.slice_size, self.slice_start) if self.sliced else (self.count, self.start)
 
     def kernel_names(self) -> list[str]:
         """What :meth:`build` launches, in order (the step plan's names)."""
@@ -96,19 +101,14 @@ class NeighborList:
             device=self.device,
         )
         if self.sliced:
-            sizes, offsets, last_row = self._slice_offsets(fluid_count)
+            self._slice_offsets(fluid_count)
         else:
             self._scan.exclusive(self.count, self.start)
-            sizes, offsets, last_row = self.count, self.start, fluid_count - 1
         if fluid_count == 0:
             self.total = 0
             return
         if check is None:
-            last = wp.empty(2, dtype=wp.int32, device=self.device)
-            wp.copy(last, offsets, dest_offset=0, src_offset=last_row, count=1)
-            wp.copy(last, sizes, dest_offset=1, src_offset=last_row, count=1)
-            tail = last.numpy()
-            self.total = int(tail[0] + tail[1])
+            self.total = self.slots_in_use()
             if self.index.shape[0] < self.total:
                 # 25% headroom so the list is not reallocated every step as a drop spreads.
                 self.index = wp.zeros(int(self.total * 1.25) + 16, dtype=wp.int32, device=self.device)
@@ -116,10 +116,11 @@ class NeighborList:
             from .kernels import step as stk
 
             needed, flags = check
+            sizes, offsets = self._extents()
             wp.launch(
                 stk.check_neighbor_capacity,
                 dim=1,
-                inputs=[offsets, sizes, last_row, self.index.shape[0]],
+                inputs=[offsets, sizes, sizes.shape[0] - 1, self.index.shape[0]],
                 outputs=[needed, flags],
                 device=self.device,
             )
@@ -140,11 +141,11 @@ class NeighborList:
         start, count, index, s = self.start.numpy(), self.count.numpy(), self.index.numpy(), self.stride
         return [index[b : b + c * s : s] for b, c in zip(start, count, strict=True)]
 
-    def _slice_offsets(self, fluid_count: int):
+    def _slice_offsets(self, fluid_count: int) -> None:
         """Sliced layout: per-slice sizes, their exclusive scan, and each row's start (on the device)."""
-        slices = (fluid_count + nk.NEIGHBOR_SLICE - 1) // nk.NEIGHBOR_SLICE
+        slices = self.slice_size.shape[0]  # sized by reserve_rows
         if slices == 0:
-            return self.slice_size, self.slice_start, 0
+            return
         wp.launch(
             nk.size_neighbor_slices,
             dim=slices,
@@ -160,7 +161,6 @@ class NeighborList:
             outputs=[self.start],
             device=self.device,
         )
-        return self.slice_size, self.slice_start, slices - 1
 
 
 def brute_force_neighbors(points: np.ndarray, query_count: int, radius: float) -> list[set[int]]:

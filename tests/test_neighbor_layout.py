@@ -19,7 +19,7 @@ from dropsph_warp.plan import describe_plan, planned_kernels
 from dropsph_warp.reductions import DeviceScan
 
 
-def _cloud(count: int, dimension: int, seed: int) -> wp.array:
+def _cloud(count: int, dimension: int, seed: int) -> tuple[np.ndarray, wp.array]:
     pts = np.random.default_rng(seed).uniform(-0.004, 0.004, size=(count, 3))
     if dimension == 2:
         pts[:, 2] = 0.0
