@@ -98,9 +98,7 @@ def main(argv=None) -> int:
                 text = text.replace("pressure_tolerance = 1e-12", "pressure_tolerance = 1e-6")
             path.write_text(text)
             spec = parse_scene(path)
-        sim = Simulation(
-            spec, args.device, graph=True, fixed_ppe_iterations=20 if solver_name == "jacobi" else None
-        )
+        sim = Simulation(spec, args.device, graph=True, fixed_ppe_iterations=20 if solver_name == "jacobi" else None)
         sim.step()
         sim.step()
         snapshot = sim.state_dict()
@@ -128,12 +126,18 @@ def main(argv=None) -> int:
             sim.solver.graph_mode = None
             sim.advance(5.0e-4)
         rows.append(
-            {"piece": "run_frame", "solver": solver_name, "graph_mode": sim.solver.graph_mode,
-             "warnings": [str(w.message) for w in caught]}
+            {
+                "piece": "run_frame",
+                "solver": solver_name,
+                "graph_mode": sim.solver.graph_mode,
+                "warnings": [str(w.message) for w in caught],
+            }
         )
         print(json.dumps(rows[-1]), flush=True)
     out = ROOT / "benchmarks" / "results" / f"frame_graph_{args.tag}.json"
-    out.write_text(json.dumps({"device": wp.get_device(args.device).name, "warp": wp.__version__, "rows": rows}, indent=1))
+    out.write_text(
+        json.dumps({"device": wp.get_device(args.device).name, "warp": wp.__version__, "rows": rows}, indent=1)
+    )
     print(f"wrote {out}")
     return 0
 
