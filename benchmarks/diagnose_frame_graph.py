@@ -8,6 +8,12 @@ the step, each inside a ``capture_while`` that runs its body once, launches each
 which instantiate; pieces: an empty body, the hash grid build alone, the neighbour list, the forces
 (list + geometry + free surface + accelerations + dt), and the whole step with a fixed-sweep Jacobi
 and with a converging CG (a nested ``capture_while``).  Writes benchmarks/results/frame_graph_<tag>.json.
+
+The suspect, from Warp's source: ``wp_hash_grid_update_device`` (every ``HashGrid.build``) copies the grid
+descriptor host -> device from a static, pageable host struct; CUDA forbids memcpy nodes on pageable host
+memory inside a conditional body and reports it only at instantiation, as "invalid argument" (NVIDIA/warp
+issues #866 and #924 show the same message for the other forbidden node kinds).  If so, "hash_grid" fails
+here and "empty" does not.
 """
 
 from __future__ import annotations
