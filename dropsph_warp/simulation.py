@@ -46,18 +46,19 @@ class Simulation:
         spec: SceneSpec,
         device: str | None = None,
         record_launches: bool = False,
-        graph: bool = False,
+        graph: bool | None = None,
         fixed_ppe_iterations: int | None = None,
         row_kernels: bool | None = None,
         sliced_neighbors: bool | None = None,
     ):
         """graph: advance frames as one CUDA graph each (:meth:`Solver.run_frame`; needs
-        ``numerics.step_retries = 0``): ``advance``'s callback is then called once per frame with the
-        frame's StepInfo, and ``step()`` stays the host-driven step.
+        ``numerics.step_retries = 0``; None: the scene's ``numerics.frame_graph``): ``advance``'s callback is
+        then called once per frame with the frame's StepInfo, and ``step()`` stays the host-driven step.
         fixed_ppe_iterations, row_kernels, sliced_neighbors: see :class:`~dropsph_warp.solver.Solver`
         (ISPH only; None picks the fastest form for the device)."""
         wp.init()
         self.spec = spec
+        graph = spec.numerics.frame_graph if graph is None else graph
         check_memory(spec, wp.get_device(device))  # refuse before allocating what cannot fit
         self.model: Model = build_model(spec, device)
         self.initial_overlap_removed = self._resolve_initial_overlaps()
