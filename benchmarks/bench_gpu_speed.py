@@ -307,7 +307,7 @@ def _term_savings(n_target, device, folder: Path) -> list[dict]:
                 "case": case,
                 "fluid": sim.fluid_count,
                 "graph_step_ms": step_s / 5 * 1e3,
-                "kernels": sorted(planned_kernels(spec)),
+                "kernels": sorted(planned_kernels(spec, sim.solver.neighbors.sliced, cpu=False)),
             }
         )
         print(f"# terms {case}: {out[-1]['graph_step_ms']:.3f} ms", flush=True)

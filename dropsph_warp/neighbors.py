@@ -9,11 +9,25 @@ from .kernels import neighbors as nk
 from .reductions import make_scan
 
 
-def neighbor_kernel_names(sliced: bool) -> tuple[str, ...]:
-    """The kernels a list build launches, in order, for the compact (False) or sliced (True) layout."""
+def neighbor_kernel_names(sliced: bool, serial: bool = False) -> tuple[str, ...]:
+    """The kernels a list build launches, in order, for the compact (False) or sliced (True) layout;
+    ``serial``: the CPU device's one-pass compact build."""
+    if serial and not sliced:
+        return ("build_neighbors_serial",)
     if sliced:
         return ("count_neighbors", "size_neighbor_slices", "array_scan", "start_neighbor_slices", "fill_neighbors")
     return ("count_neighbors", "array_scan", "fill_neighbors")
+
+
+def grid_dim_for(spec) -> int:
+    """Hash-grid cells per axis for a scene: enough cells of the support radius to cover the domain and the
+    wall layers around it without two cells of the domain sharing a table slot, at most 128 (3D) / 512 (2D)
+    (beyond that cells alias, which only adds candidates).  A smaller table is cleared faster every build
+    (128^3 cells are 16 MB); the rows and their order do not depend on it."""
+    h = spec.support_radius
+    extent = max(u - lo for u, lo in zip(spec.domain.upper, spec.domain.lower, strict=True)) + 4.0 * h
+    cap = 128 if spec.dimension == 3 else 512
+    return max(3, min(int(np.ceil(extent / h)) + 1, cap))
 
 
 class NeighborList:
@@ -23,12 +37,25 @@ class NeighborList:
     every step.  ``sliced=False``: compact rows (CSR, stride 1); ``sliced=True``: rows interleaved in
     slices of ``NEIGHBOR_SLICE`` (stride 32, for the GPU's thread kernels; kernels/neighbors.py).  Both
     hold the same rows in the same order.  Kernels read the stride from ``SphParams.neighbor_stride``.
+    On the CPU device compact rows are built in one pass (``serial``, None = on the CPU: the same rows and
+    starts, half the grid queries).  ``grid_dim``: hash-grid cells per axis (default 128 in 3D, 512 in 2D; any size of
+    at least 3 gives the same rows in the same order, a small one a smaller table to clear every build).
     """
 
-    def __init__(self, radius: float, dimension: int, device: str, grid_dim: int | None = None, sliced: bool = False):
+    def __init__(
+        self,
+        radius: float,
+        dimension: int,
+        device: str,
+        grid_dim: int | None = None,
+        sliced: bool = False,
+        serial: bool | None = None,
+    ):
         self.radius = radius
         self.device = device
         self.sliced = sliced
+        self._serial = wp.get_device(device).is_cpu if serial is None else serial
+        self._total = wp.zeros(1, dtype=wp.int32, device=device)  # the serial build's entry count
         self.slice_size = wp.zeros(0, dtype=wp.int32, device=device)
         self.slice_start = wp.zeros(0, dtype=wp.int32, device=device)
         g = grid_dim or (128 if dimension == 3 else 512)
@@ -39,6 +66,16 @@ class NeighborList:
         self.total = 0  # entries in use (the sliced layout's padding included)
         # wp.utils.array_scan on the CPU; on a GPU an allocation-free scan (a captured frame loop holds it)
         self._scan = make_scan(device)
+
+    @property
+    def serial(self) -> bool:
+        """Whether :meth:`build` runs the one-pass compact build (default: on the CPU device; a launch of one
+        thread, so never on a GPU)."""
+        return self._serial and not self.sliced
+
+    def check_kernel_name(self) -> str:
+        """The kernel that checks the list's capacity in a host-sync-free build."""
+        return "check_neighbor_total" if self.serial else "check_neighbor_capacity"
 
     @property
     def stride(self) -> int:
@@ -63,7 +100,7 @@ class NeighborList:
 
     def kernel_names(self) -> list[str]:
         """What :meth:`build` launches, in order (the step plan's names)."""
-        return list(neighbor_kernel_names(self.sliced))
+        return list(neighbor_kernel_names(self.sliced, self.serial))
 
     def reserve(self, point_count: int, capacity: int) -> None:
         """Preallocate the grid for ``point_count`` points and the list for ``capacity`` entries (before a
@@ -93,6 +130,9 @@ class NeighborList:
         """
         self.reserve_rows(fluid_count)
         self.grid.build(particle_x, self.radius)
+        if self.serial:
+            self._build_serial(particle_x, fluid_count, check)
+            return
         wp.launch(
             nk.count_neighbors,
             dim=fluid_count,
@@ -131,6 +171,30 @@ class NeighborList:
             outputs=[self.index, self.count],
             device=self.device,
         )
+
+    def _build_serial(self, particle_x: wp.array, fluid_count: int, check) -> None:
+        def run():
+            wp.launch(
+                nk.build_neighbors_serial,
+                dim=1,
+                inputs=[self.grid.id, particle_x, self.radius, fluid_count, self.index.shape[0]],
+                outputs=[self.start, self.count, self.index, self._total if check is None else check[0]],
+                device=self.device,
+            )
+
+        run()
+        if check is None:
+            self.total = int(self._total.numpy()[0])
+            if self.index.shape[0] < self.total:
+                # 25% headroom so the list is not reallocated every step as a drop spreads.
+                self.index = wp.zeros(int(self.total * 1.25) + 16, dtype=wp.int32, device=self.device)
+                run()
+        else:
+            from .kernels import step as stk
+
+            needed, flags = check
+            capacity = self.index.shape[0]
+            wp.launch(stk.check_neighbor_total, dim=1, inputs=[needed, capacity], outputs=[flags], device=self.device)
 
     def as_sets(self) -> list[set[int]]:
         """The lists on the host as one set per fluid particle (for tests)."""

@@ -38,17 +38,20 @@ def solver_kernels(name: str) -> tuple[str, ...]:
     return SOLVER_KERNELS[name]
 
 
-def step_plan(spec: SceneSpec, sliced_neighbors: bool = False) -> list[PlanStage]:
+def step_plan(spec: SceneSpec, sliced_neighbors: bool = False, cpu: bool = True) -> list[PlanStage]:
     """The stages of one step of ``spec``, in launch order.
 
     sliced_neighbors: the neighbour list's layout (the solver slices it on a GPU with thread kernels,
-    :class:`dropsph_warp.neighbors.NeighborList`); the CPU and the GPU's row kernels use compact rows."""
+    :class:`dropsph_warp.neighbors.NeighborList`); the CPU and the GPU's row kernels use compact rows.
+    cpu: the CPU device, which builds compact rows in one serial pass (a GPU: count, scan, fill)."""
     from .neighbors import neighbor_kernel_names
     from .terms import active_terms
 
     layout = "rows interleaved in warp-wide slices" if sliced_neighbors else "compact rows (CSR)"
+    if cpu and not sliced_neighbors:
+        layout += ", one serial pass"
     stages = [
-        PlanStage("neighbors", neighbor_kernel_names(sliced_neighbors), f"hash grid -> neighbour list, {layout}"),
+        PlanStage("neighbors", neighbor_kernel_names(sliced_neighbors, cpu), f"hash grid -> neighbour list, {layout}"),
         PlanStage("geometry", ("compute_geometry",), "density, div r, colour gradient, renormalisation"),
         PlanStage(
             "free_surface",
@@ -116,9 +119,9 @@ def _wcsph_stages(spec: SceneSpec) -> list[PlanStage]:
     return stages
 
 
-def planned_kernels(spec: SceneSpec, sliced_neighbors: bool = False) -> set[str]:
-    """All kernel names one step of ``spec`` may launch (``sliced_neighbors``: see :func:`step_plan`)."""
-    return {k for stage in step_plan(spec, sliced_neighbors) for k in stage.kernels}
+def planned_kernels(spec: SceneSpec, sliced_neighbors: bool = False, cpu: bool = True) -> set[str]:
+    """All kernel names one step of ``spec`` may launch (``sliced_neighbors``, ``cpu``: see :func:`step_plan`)."""
+    return {k for stage in step_plan(spec, sliced_neighbors, cpu) for k in stage.kernels}
 
 
 def describe_plan(spec: SceneSpec) -> str:
@@ -133,7 +136,8 @@ def describe_plan(spec: SceneSpec) -> str:
             "gather_int  # Morton cell order (numerics.reorder_particles)"
         )
     lines.append(
-        "on a GPU with thread kernels (from Solver.ROW_KERNEL_MAX_PARTICLES fluid particles up) the neighbour "
-        "stage also launches size_neighbor_slices, start_neighbor_slices (sliced rows: coalesced reads)"
+        "on a GPU the neighbour stage is count_neighbors, array_scan, fill_neighbors (compact rows for the row "
+        "kernels), and with thread kernels (from Solver.ROW_KERNEL_MAX_PARTICLES fluid particles up) also "
+        "size_neighbor_slices, start_neighbor_slices (sliced rows: coalesced reads)"
     )
     return "\n".join(lines)

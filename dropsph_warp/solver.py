@@ -38,7 +38,7 @@ from .kernels import pressure as pk
 from .kernels import shifting as sk
 from .kernels import step as stk
 from .model import Model, State
-from .neighbors import NeighborList
+from .neighbors import NeighborList, grid_dim_for
 from .pressure_solvers import PressureOperator, SolveResult, launch_rows, make_pressure_solver
 from .terms import StepContext, accumulate_accelerations, active_terms
 
@@ -92,7 +92,9 @@ class Solver:
         self.spec = model.spec
         self.device = model.device
         num = self.spec.numerics
-        self.neighbors = NeighborList(self.spec.support_radius, self.spec.dimension, self.device)
+        self.neighbors = NeighborList(
+            self.spec.support_radius, self.spec.dimension, self.device, grid_dim=grid_dim_for(self.spec)
+        )
         self.terms = [t(model) for t in active_terms(self.spec)]
         self.fixed_ppe_iterations = fixed_ppe_iterations
         self.pressure_solver = make_pressure_solver(num, self.device, fixed_iterations=fixed_ppe_iterations)
@@ -263,7 +265,7 @@ class Solver:
         if self.launched is not None:
             self.launched += nb.kernel_names()
             if check is not None:
-                self.launched.append("check_neighbor_capacity")
+                self.launched.append(nb.check_kernel_name())
         lists = [nb.start, nb.count, nb.index]
         self._launch(
             dk.compute_geometry,

@@ -32,7 +32,7 @@ from .kernels import integrate as ik
 from .kernels import shifting as sk
 from .kernels import step as stk
 from .model import Model, State
-from .neighbors import NeighborList
+from .neighbors import NeighborList, grid_dim_for
 from .pressure_solvers import launch_rows
 from .sampling import sample_fluid_body
 from .solver import SimulationError, StepInfo
@@ -112,7 +112,9 @@ class WcsphSolver:
         self.spec = model.spec
         self.device = model.device
         num = self.spec.numerics
-        self.neighbors = NeighborList(self.spec.support_radius, self.spec.dimension, self.device)
+        self.neighbors = NeighborList(
+            self.spec.support_radius, self.spec.dimension, self.device, grid_dim=grid_dim_for(self.spec)
+        )
         self.terms = [t(model) for t in active_terms(self.spec)]
         self.has_gravity = any(g != 0.0 for g in self.spec.physics.gravity)
         self.shifting = num.shifting > 0.0

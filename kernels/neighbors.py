@@ -11,6 +11,10 @@ rows, in the same order (so every sum over them is the same, bit for bit):
   reads one contiguous 128-byte line per neighbour step instead of 32 lines ~300 bytes apart (each thread
   streaming its own row thrashes L1 at full occupancy).  The padding is the slice's spread of counts.
 
+On the CPU device (one thread runs a launch's threads in order anyway) the compact list is built in one
+pass, ``build_neighbors_serial``: each row is queried once and appended at a running offset, the same rows
+and starts as count -> exclusive scan -> fill with half the grid queries.
+
 ``brute_force_*`` is the all-pairs reference the tests compare against.
 """
 
@@ -71,6 +75,42 @@ def fill_neighbors(
                 k += stride
     if k - stride >= capacity:
         neighbor_count[i] = 0  # a row that does not fit is emptied: later passes never read past the list
+
+
+@wp.kernel
+def build_neighbors_serial(
+    grid: wp.uint64,
+    particle_x: wp.array(dtype=wp.vec3),
+    radius: float,
+    row_count: int,
+    capacity: int,
+    # outputs
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    total: wp.array(dtype=wp.int32),
+):
+    # launched with dim = 1 on the CPU device: rows in order, each appended at the running offset; a row
+    # that does not fit is emptied as in fill_neighbors, and total[0] is what the list needed
+    k = int(0)
+    r2 = radius * radius
+    for i in range(row_count):
+        xi = particle_x[i]
+        first = k
+        query = wp.hash_grid_query(grid, xi, radius)
+        j = int(0)
+        while wp.hash_grid_query_next(query, j):
+            if j != i:
+                d = xi - particle_x[j]
+                if wp.dot(d, d) < r2:
+                    if k < capacity:
+                        neighbor_index[k] = j
+                    k += 1
+        neighbor_start[i] = first
+        neighbor_count[i] = k - first
+        if k > capacity:
+            neighbor_count[i] = 0
+    total[0] = k
 
 
 @wp.kernel

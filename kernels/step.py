@@ -196,6 +196,18 @@ def check_neighbor_capacity(
         flags[ERROR] = ERROR_NEIGHBORS
 
 
+@wp.kernel
+def check_neighbor_total(
+    needed: wp.array(dtype=wp.int32),
+    capacity: int,
+    # outputs
+    flags: wp.array(dtype=wp.int32),
+):
+    # the CPU's one-pass build wrote its total into needed[0]
+    if needed[0] > capacity:
+        flags[ERROR] = ERROR_NEIGHBORS
+
+
 # -- the Jacobi PPE with its convergence check on the device (graph path) ---------------------------
 # ctrl (int32): [loop condition, sweeps done, right-hand side is zero]; red (float32): [b.b, r.r]
 

@@ -1,0 +1,77 @@
+"""The CPU's one-pass neighbour build (``build_neighbors_serial``) gives the count -> scan -> fill build's
+rows, starts and order exactly, flags overflow the same way, and the hash grid's size does not change the
+rows or their order."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import warp as wp
+
+from dropsph_warp.kernels import step as stk
+from dropsph_warp.neighbors import NeighborList, brute_force_neighbors
+
+
+def _cloud(count: int, dimension: int, seed: int) -> tuple[np.ndarray, wp.array]:
+    pts = np.random.default_rng(seed).uniform(-0.004, 0.004, size=(count, 3))
+    if dimension == 2:
+        pts[:, 2] = 0.0
+    return pts, wp.array(pts.astype(np.float32), dtype=wp.vec3, device="cpu")
+
+
+def _same_lists(a: NeighborList, b: NeighborList, rows: int) -> None:
+    np.testing.assert_array_equal(a.start.numpy(), b.start.numpy())
+    np.testing.assert_array_equal(a.count.numpy(), b.count.numpy())
+    assert a.total == b.total
+    np.testing.assert_array_equal(a.index.numpy()[: a.total], b.index.numpy()[: b.total])
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+def test_serial_build_equals_count_scan_fill(dimension):
+    pts, x = _cloud(1200, dimension, 5 + dimension)
+    radius = 0.0012 if dimension == 3 else 0.0005
+    serial, parallel = NeighborList(radius, dimension, "cpu"), NeighborList(radius, dimension, "cpu", serial=False)
+    assert serial.serial and not parallel.serial
+    assert serial.kernel_names() == ["build_neighbors_serial"]
+    assert parallel.kernel_names() == ["count_neighbors", "array_scan", "fill_neighbors"]
+    for rows in (1200, 901, 0):  # every particle, a prefix (walls as non-rows), none
+        serial.build(x, rows)
+        parallel.build(x, rows)
+        _same_lists(serial, parallel, rows)
+    serial.build(x, 901)
+    assert serial.as_sets() == brute_force_neighbors(pts, 901, radius)
+    assert serial.count.numpy().sum() > 8 * 901
+
+
+def test_serial_build_grows_the_list_and_flags_overflow_like_the_fill():
+    pts, x = _cloud(700, 3, 13)
+    serial, parallel = NeighborList(0.0015, 3, "cpu"), NeighborList(0.0015, 3, "cpu", serial=False)
+    serial.build(x, len(pts))  # host path: starts empty, grows, rebuilds
+    full = serial.total
+    assert serial.index.shape[0] >= full > 0
+    assert serial.as_sets() == brute_force_neighbors(pts, len(pts), 0.0015)
+    needed = {k: wp.zeros(1, dtype=wp.int32, device="cpu") for k in ("s", "p")}
+    flags = {k: wp.zeros(stk.FLAG_COUNT, dtype=wp.int32, device="cpu") for k in ("s", "p")}
+    for key, nl in (("s", serial), ("p", parallel)):
+        nl.index = wp.zeros(full // 3, dtype=wp.int32, device="cpu")
+        nl.build(x, len(pts), check=(needed[key], flags[key]))
+        assert flags[key].numpy()[stk.ERROR] == stk.ERROR_NEIGHBORS
+        assert needed[key].numpy()[0] == full
+    np.testing.assert_array_equal(serial.count.numpy(), parallel.count.numpy())  # the same rows emptied
+    np.testing.assert_array_equal(serial.index.numpy(), parallel.index.numpy())
+    start, count = serial.start.numpy(), serial.count.numpy()
+    assert ((count == 0) | (start + count <= full // 3)).all() and (count == 0).any() and (count > 0).any()
+    serial.reserve(len(pts), full)
+    flags["s"].zero_()
+    serial.build(x, len(pts), check=(needed["s"], flags["s"]))
+    assert flags["s"].numpy()[stk.ERROR] == 0
+    assert serial.as_sets() == brute_force_neighbors(pts, len(pts), 0.0015)
+
+
+@pytest.mark.parametrize("grid_dim", [3, 7, 40])
+def test_grid_size_does_not_change_rows_or_their_order(grid_dim):
+    pts, x = _cloud(900, 3, 21)
+    reference, small = NeighborList(0.0012, 3, "cpu"), NeighborList(0.0012, 3, "cpu", grid_dim=grid_dim)
+    reference.build(x, 800)
+    small.build(x, 800)
+    _same_lists(reference, small, 800)
