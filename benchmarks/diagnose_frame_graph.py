@@ -13,7 +13,9 @@ The suspect, from Warp's source: ``wp_hash_grid_update_device`` (every ``HashGri
 descriptor host -> device from a static, pageable host struct; CUDA forbids memcpy nodes on pageable host
 memory inside a conditional body and reports it only at instantiation, as "invalid argument" (NVIDIA/warp
 issues #866 and #924 show the same message for the other forbidden node kinds).  If so, "hash_grid" fails
-here and "empty" does not.
+here and "empty" does not, and the ``cell_grid_*`` pieces (the kernels-only
+:class:`~dropsph_warp.cell_grid.CellGrid` in its place, which ``run_frame`` switches to for a CUDA frame loop)
+instantiate.
 """
 
 from __future__ import annotations
@@ -123,6 +125,20 @@ def main(argv=None) -> int:
             row["solver"] = solver_name
             rows.append(row)
             print(json.dumps(row), flush=True)
+        # the same with the kernels-only CellGrid in place of wp.HashGrid (what run_frame's loop uses on CUDA)
+        sim.solver.set_cell_grid(True)
+        sim.solver.neighbors.reserve_rows(sim.model.fluid_count)
+        cell_pieces, running = _pieces(sim)
+        for name in ("neighbor_list", "step_body"):
+            sim.load_state_dict(snapshot)
+            if sim.solver.grad_p_saved is None:
+                sim.solver.grad_p_saved = wp.zeros(sim.model.fluid_count, dtype=wp.vec3, device=args.device)
+            sim.solver._set_clock(sim.time, sim.time + 1.0e-3)
+            row = _try("cell_grid_" + name, cell_pieces[name], running, args.device)
+            row["solver"] = solver_name
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+        sim.solver.set_cell_grid(False)
         # the engine's own path: run_frame (falls back and warns if the loop graph is refused)
         import warnings
 

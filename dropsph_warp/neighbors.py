@@ -5,18 +5,23 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from .cell_grid import CellGrid
+from .kernels import cell_grid as ck
 from .kernels import neighbors as nk
 from .reductions import make_scan
 
 
-def neighbor_kernel_names(sliced: bool, serial: bool = False) -> tuple[str, ...]:
+def neighbor_kernel_names(sliced: bool, serial: bool = False, cell_grid: bool = False) -> tuple[str, ...]:
     """The kernels a list build launches, in order, for the compact (False) or sliced (True) layout;
-    ``serial``: the CPU device's one-pass compact build."""
-    if serial and not sliced:
+    ``serial``: the CPU device's one-pass compact build; ``cell_grid``: from a :class:`CellGrid`."""
+    if serial and not sliced and not cell_grid:
         return ("build_neighbors_serial",)
+    suffix = "_cells" if cell_grid else ""
+    grid = CellGrid.kernel_names if cell_grid else ()
+    count, fill = "count_neighbors" + suffix, "fill_neighbors" + suffix
     if sliced:
-        return ("count_neighbors", "size_neighbor_slices", "array_scan", "start_neighbor_slices", "fill_neighbors")
-    return ("count_neighbors", "array_scan", "fill_neighbors")
+        return (*grid, count, "size_neighbor_slices", "array_scan", "start_neighbor_slices", fill)
+    return (*grid, count, "array_scan", fill)
 
 
 def grid_dim_for(spec) -> int:
@@ -50,6 +55,7 @@ class NeighborList:
         grid_dim: int | None = None,
         sliced: bool = False,
         serial: bool | None = None,
+        cell_grid: bool = False,
     ):
         self.radius = radius
         self.device = device
@@ -59,7 +65,9 @@ class NeighborList:
         self.slice_size = wp.zeros(0, dtype=wp.int32, device=device)
         self.slice_start = wp.zeros(0, dtype=wp.int32, device=device)
         g = grid_dim or (128 if dimension == 3 else 512)
-        self.grid = wp.HashGrid(g, g, g if dimension == 3 else 1, device=device)
+        self.cell_grid = cell_grid
+        dims = (g, g, g if dimension == 3 else 1)
+        self.grid = CellGrid(*dims, device=device) if cell_grid else wp.HashGrid(*dims, device=device)
         self.count = wp.zeros(0, dtype=wp.int32, device=device)
         self.start = wp.zeros(0, dtype=wp.int32, device=device)
         self.index = wp.zeros(0, dtype=wp.int32, device=device)
@@ -71,7 +79,7 @@ class NeighborList:
     def serial(self) -> bool:
         """Whether :meth:`build` runs the one-pass compact build (default: on the CPU device; a launch of one
         thread, so never on a GPU)."""
-        return self._serial and not self.sliced
+        return self._serial and not self.sliced and not self.cell_grid
 
     def check_kernel_name(self) -> str:
         """The kernel that checks the list's capacity in a host-sync-free build."""
@@ -100,7 +108,7 @@ class NeighborList:
 
     def kernel_names(self) -> list[str]:
         """What :meth:`build` launches, in order (the step plan's names)."""
-        return list(neighbor_kernel_names(self.sliced, self.serial))
+        return list(neighbor_kernel_names(self.sliced, self.serial, self.cell_grid))
 
     def reserve(self, point_count: int, capacity: int) -> None:
         """Preallocate the grid for ``point_count`` points and the list for ``capacity`` entries (before a
@@ -133,13 +141,13 @@ class NeighborList:
         if self.serial:
             self._build_serial(particle_x, fluid_count, check)
             return
-        wp.launch(
-            nk.count_neighbors,
-            dim=fluid_count,
-            inputs=[self.grid.id, particle_x, self.radius],
-            outputs=[self.count],
-            device=self.device,
-        )
+        if self.cell_grid:
+            count_kernel, grid_args = ck.count_neighbors_cells, self.grid.query_args()
+            inputs = [particle_x, self.radius, *grid_args]
+        else:
+            count_kernel, grid_args = nk.count_neighbors, None
+            inputs = [self.grid.id, particle_x, self.radius]
+        wp.launch(count_kernel, dim=fluid_count, inputs=inputs, outputs=[self.count], device=self.device)
         if self.sliced:
             self._slice_offsets(fluid_count)
         else:
@@ -164,13 +172,12 @@ class NeighborList:
                 outputs=[needed, flags],
                 device=self.device,
             )
-        wp.launch(
-            nk.fill_neighbors,
-            dim=fluid_count,
-            inputs=[self.grid.id, particle_x, self.radius, self.start, self.stride, self.index.shape[0]],
-            outputs=[self.index, self.count],
-            device=self.device,
-        )
+        row_args = [self.start, self.stride, self.index.shape[0]]
+        if self.cell_grid:
+            fill_kernel, inputs = ck.fill_neighbors_cells, [particle_x, self.radius, *grid_args, *row_args]
+        else:
+            fill_kernel, inputs = nk.fill_neighbors, [self.grid.id, particle_x, self.radius, *row_args]
+        wp.launch(fill_kernel, dim=fluid_count, inputs=inputs, outputs=[self.index, self.count], device=self.device)
 
     def _build_serial(self, particle_x: wp.array, fluid_count: int, check) -> None:
         def run():

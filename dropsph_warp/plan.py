@@ -138,6 +138,8 @@ def describe_plan(spec: SceneSpec) -> str:
     lines.append(
         "on a GPU the neighbour stage is count_neighbors, array_scan, fill_neighbors (compact rows for the row "
         "kernels), and with thread kernels (from Solver.ROW_KERNEL_MAX_PARTICLES fluid particles up) also "
-        "size_neighbor_slices, start_neighbor_slices (sliced rows: coalesced reads)"
+        "size_neighbor_slices, start_neighbor_slices (sliced rows: coalesced reads); a CUDA frame loop "
+        "(Simulation(graph=True), numerics.frame_graph) bins with the kernels-only CellGrid instead of wp.HashGrid: "
+        "bin_points, array_scan, scatter_points, sort_cells, count_neighbors_cells, fill_neighbors_cells"
     )
     return "\n".join(lines)

@@ -160,6 +160,25 @@ class Solver:
         self._choose_neighbor_layout()
         self._graphs.clear()
 
+    def set_cell_grid(self, on: bool) -> None:
+        """Bin the neighbour search with :class:`~dropsph_warp.cell_grid.CellGrid` (True) or ``wp.HashGrid``
+        (False): the same rows in the same order, so the same results; the cell grid is built by launches
+        alone, which a CUDA frame loop needs (drops captured graphs)."""
+        nb = self.neighbors
+        if nb.cell_grid == on:
+            return
+        new = NeighborList(
+            self.spec.support_radius,
+            self.spec.dimension,
+            self.device,
+            grid_dim=grid_dim_for(self.spec),
+            sliced=nb.sliced,
+            cell_grid=on,
+        )
+        new.reserve(self.model.particle_count, nb.index.shape[0])
+        self.neighbors = new
+        self._graphs.clear()
+
     def set_coefficient_cache(self, on: bool) -> None:
         """Switch the a_ij cache of the PPE on or off (drops captured graphs)."""
         self._auto_cache = False
@@ -471,6 +490,9 @@ class Solver:
             raise RuntimeError(why)
         if self.graph_mode is None:
             self.graph_mode = "loop" if wp.is_conditional_graph_supported() else "step"
+            if self.graph_mode == "loop" and wp.get_device(self.device).is_cuda:
+                # wp.HashGrid.build copies from pageable host memory: not allowed in a conditional body
+                self.set_cell_grid(True)
         while self.graph_mode != "eager":
             try:
                 graph = self._graph(a, b, self.graph_mode == "loop")
@@ -479,6 +501,7 @@ class Solver:
                 fallback = "step" if self.graph_mode == "loop" else "eager"
                 warnings.warn(f"{self.graph_mode} graph capture failed ({exc}); using {fallback} mode", stacklevel=2)
                 self.graph_mode = fallback
+                self.set_cell_grid(False)
         if self.graph_mode == "eager":
             return self._run_frame_eager(a, b, time, target)
         loop = self.graph_mode == "loop"
@@ -497,6 +520,7 @@ class Solver:
                 fallback = "step" if loop else "eager"
                 warnings.warn(f"{self.graph_mode} graph launch failed ({exc}); using {fallback} mode", stacklevel=2)
                 self.graph_mode = fallback
+                self.set_cell_grid(False)
                 self._graphs.clear()
                 return self.run_frame(a, b, time, target)
             scalars = self.scalars.numpy()

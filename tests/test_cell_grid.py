@@ -1,0 +1,103 @@
+"""CellGrid (kernels only, for a CUDA frame loop) gives the wp.HashGrid neighbour rows entry for entry:
+the same rows in the same order, compact and sliced, any table size, negative coordinates included."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import warp as wp
+
+from dropsph_warp.cell_grid import CellGrid
+from dropsph_warp.kernels import step as stk
+from dropsph_warp.neighbors import NeighborList, brute_force_neighbors
+
+
+def _cloud(count: int, dimension: int, seed: int) -> tuple[np.ndarray, wp.array]:
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-0.004, 0.004, size=(count, 3))
+    pts[: count // 4] = np.round(pts[: count // 4] / 3e-4) * 3e-4  # some on cell faces (floor at the edge)
+    if dimension == 2:
+        pts[:, 2] = 0.0
+    return pts, wp.array(pts.astype(np.float32), dtype=wp.vec3, device="cpu")
+
+
+def _rows_equal(a: NeighborList, b: NeighborList) -> None:
+    np.testing.assert_array_equal(a.start.numpy(), b.start.numpy())
+    np.testing.assert_array_equal(a.count.numpy(), b.count.numpy())
+    assert a.total == b.total
+    np.testing.assert_array_equal(a.index.numpy()[: a.total], b.index.numpy()[: b.total])
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+@pytest.mark.parametrize("sliced", [False, True])
+@pytest.mark.parametrize("grid_dim", [None, 7, 3])
+def test_cell_grid_rows_are_the_hash_grid_rows_in_order(dimension, sliced, grid_dim):
+    pts, x = _cloud(1100, dimension, 2 * dimension + 1)
+    radius = 0.0012 if dimension == 3 else 0.0006
+    kw = {"grid_dim": grid_dim, "sliced": sliced, "serial": False}
+    hashed, cells = (
+        NeighborList(radius, dimension, "cpu", **kw),
+        NeighborList(radius, dimension, "cpu", cell_grid=True, **kw),
+    )
+    assert cells.kernel_names()[:4] == ["bin_points", "array_scan", "scatter_points", "sort_cells"]
+    for rows in (1100, 777):
+        hashed.build(x, rows)
+        cells.build(x, rows)
+        _rows_equal(hashed, cells)
+    assert cells.as_sets() == brute_force_neighbors(pts, 777, radius)
+
+
+def test_cells_hold_their_points_in_index_order():
+    pts, x = _cloud(3000, 3, 9)
+    grid = CellGrid(5, 5, 5, "cpu")  # 125 slots: many cells alias into each
+    grid.build(x, 0.0009)
+    start, count, points = grid.cell_start.numpy(), grid.cell_count.numpy(), grid.cell_points.numpy()
+    assert count.sum() == 3000 and sorted(points.tolist()) == list(range(3000))
+    inv = np.float32(1.0) / np.float32(0.0009)  # float32 1 / width, then float32 products, as Warp does
+    cell = np.floor(pts.astype(np.float32) * inv).astype(int) % 5
+    slot = cell[:, 2] * 25 + cell[:, 1] * 5 + cell[:, 0]
+    for s in range(125):
+        members = points[start[s] : start[s] + count[s]]
+        np.testing.assert_array_equal(members, np.flatnonzero(slot == s))  # ascending index, the slot's points
+
+
+def test_cell_grid_overflow_is_flagged_like_the_hash_grid():
+    pts, x = _cloud(600, 3, 17)
+    nl = NeighborList(0.0015, 3, "cpu", cell_grid=True)
+    nl.build(x, len(pts))
+    full = nl.total
+    nl.index = wp.zeros(full // 3, dtype=wp.int32, device="cpu")
+    needed = wp.zeros(1, dtype=wp.int32, device="cpu")
+    flags = wp.zeros(stk.FLAG_COUNT, dtype=wp.int32, device="cpu")
+    nl.build(x, len(pts), check=(needed, flags))
+    assert flags.numpy()[stk.ERROR] == stk.ERROR_NEIGHBORS and needed.numpy()[0] == full
+    count = nl.count.numpy()
+    assert ((count == 0) | (nl.start.numpy() + count <= full // 3)).all() and (count == 0).any()
+
+
+@pytest.mark.parametrize("mode", ["loop", "step"])
+def test_frame_loop_on_the_cell_grid_equals_hash_grid_steps(mode):
+    """What a CUDA frame loop runs (run_frame switches to the cell grid there): the whole frame captured with
+    the cell grid inside the loop gives the host-driven hash-grid steps bit for bit (CG, wall images)."""
+    from conftest import load_scene
+
+    from dropsph_warp import Simulation
+
+    spec = load_scene(
+        "droplet_on_plate.toml",
+        "numerics.particle_spacing=5e-4",
+        "output.fps=4000.0",
+        "numerics.step_retries=0",
+        "physics.surface_tension=0.072",
+        'physics.wetting="contact_angle"',
+    )
+    eager, graph = Simulation(spec, "cpu"), Simulation(spec, "cpu", graph=True)
+    graph.solver.set_cell_grid(True)
+    assert graph.solver.neighbors.cell_grid and not eager.solver.neighbors.cell_grid
+    graph.solver.graph_mode = mode
+    for _ in range(2):
+        eager.advance_frame()
+        graph.advance_frame()
+    assert graph.steps == eager.steps > 4
+    np.testing.assert_array_equal(graph.positions(), eager.positions())
+    np.testing.assert_array_equal(graph.pressure(), eager.pressure())
