@@ -5,7 +5,7 @@ which CUDA forbids inside a conditional graph body (it refuses the frame's ``cap
 instantiation); this grid is built by launches alone (a memset, two kernels, an allocation-free scan), so
 a frame loop can hold it.
 
-The layout is Warp's (warp/native/hashgrid.h, Warp 1.20): a point's cell coordinate is
+The layout is Warp's (warp/native/hashgrid.h, the same in Warp 1.19 and 1.20): a point's cell coordinate is
 floor(x / cell_width) per axis (with cell_width_inv = 1 / cell_width in float32), wrapped into a table of
 dim_x * dim_y * dim_z slots (non-negative modulo, slot = cz * dim_x * dim_y + cy * dim_x + cx); points are
 ordered by slot, then by index (Warp's stable radix sort of (slot, index) pairs); a query of radius r
