@@ -50,6 +50,26 @@ def query_end(start: int, end: int, dim: int):
     return end
 
 
+@wp.func
+def query_start(p: wp.vec3, radius: float, cell_width_inv: float):
+    """First cell of a query of ``radius`` around ``p``, per axis."""
+    return wp.vec3i(
+        cell_coord((p[0] - radius) * cell_width_inv),
+        cell_coord((p[1] - radius) * cell_width_inv),
+        cell_coord((p[2] - radius) * cell_width_inv),
+    )
+
+
+@wp.func
+def query_stop(p: wp.vec3, radius: float, cell_width_inv: float, dims: wp.vec3i, lo: wp.vec3i):
+    """Last cell of that query, per axis (inclusive; at most dim cells from the first)."""
+    return wp.vec3i(
+        query_end(lo[0], cell_coord((p[0] + radius) * cell_width_inv), dims[0]),
+        query_end(lo[1], cell_coord((p[1] + radius) * cell_width_inv), dims[1]),
+        query_end(lo[2], cell_coord((p[2] + radius) * cell_width_inv), dims[2]),
+    )
+
+
 @wp.kernel
 def bin_points(
     particle_x: wp.array(dtype=wp.vec3),
@@ -118,16 +138,12 @@ def count_neighbors_cells(
     i = wp.tid()
     xi = particle_x[i]
     r2 = radius * radius
-    x0 = cell_coord((xi[0] - radius) * cell_width_inv)
-    y0 = cell_coord((xi[1] - radius) * cell_width_inv)
-    z0 = cell_coord((xi[2] - radius) * cell_width_inv)
-    x1 = query_end(x0, cell_coord((xi[0] + radius) * cell_width_inv), dims[0])
-    y1 = query_end(y0, cell_coord((xi[1] + radius) * cell_width_inv), dims[1])
-    z1 = query_end(z0, cell_coord((xi[2] + radius) * cell_width_inv), dims[2])
+    lo = query_start(xi, radius, cell_width_inv)
+    hi = query_stop(xi, radius, cell_width_inv, dims, lo)
     n = int(0)
-    for cz in range(z0, z1 + 1):
-        for cy in range(y0, y1 + 1):
-            for cx in range(x0, x1 + 1):
+    for cz in range(lo[2], hi[2] + 1):
+        for cy in range(lo[1], hi[1] + 1):
+            for cx in range(lo[0], hi[0] + 1):
                 s = cell_slot(cx, cy, cz, dims)
                 first = cell_start[s]
                 for k in range(first, first + cell_count[s]):
@@ -159,16 +175,12 @@ def fill_neighbors_cells(
     i = wp.tid()
     xi = particle_x[i]
     r2 = radius * radius
-    x0 = cell_coord((xi[0] - radius) * cell_width_inv)
-    y0 = cell_coord((xi[1] - radius) * cell_width_inv)
-    z0 = cell_coord((xi[2] - radius) * cell_width_inv)
-    x1 = query_end(x0, cell_coord((xi[0] + radius) * cell_width_inv), dims[0])
-    y1 = query_end(y0, cell_coord((xi[1] + radius) * cell_width_inv), dims[1])
-    z1 = query_end(z0, cell_coord((xi[2] + radius) * cell_width_inv), dims[2])
+    lo = query_start(xi, radius, cell_width_inv)
+    hi = query_stop(xi, radius, cell_width_inv, dims, lo)
     k = neighbor_start[i]
-    for cz in range(z0, z1 + 1):
-        for cy in range(y0, y1 + 1):
-            for cx in range(x0, x1 + 1):
+    for cz in range(lo[2], hi[2] + 1):
+        for cy in range(lo[1], hi[1] + 1):
+            for cx in range(lo[0], hi[0] + 1):
                 s = cell_slot(cx, cy, cz, dims)
                 first = cell_start[s]
                 for m in range(first, first + cell_count[s]):
