@@ -10,7 +10,9 @@ particles.  Per size it reports particle-steps/s of the new engine (CUDA graph r
 host-driven eager step), of the old engine (``--base``: a checkout of commit 65d03a9, its eager step
 with a 20-sweep Jacobi whose tolerance is never met), and of Warp's own ``example_sph`` at the same
 particle count (its ``Example.step`` as shipped, only its smoothing length changed to set N); the time
-per kernel (CUDA activity timing of eager steps), GPU memory per particle, and whether the graph path,
+per kernel (CUDA activity timing of eager steps), whole frames through ``Solver.run_frame`` in the fastest
+form (``frame_*``: the frame loop in one graph where CUDA instantiates it -- with the kernels-only cell grid --
+else a graph per step), GPU memory per particle, and whether the graph path,
 the eager path and the old engine agree (positions after a few adaptive steps, bit for bit).  The CPU
 rows time the default scene (droplet_on_plate, CG) on the CPU device with both engines.
 
@@ -219,6 +221,7 @@ def role_new(sizes, device, folder: Path, dump: Path | None, term_savings: bool 
                 slots[variant] = (solver.neighbors.slots_in_use(), int(solver.neighbors.count.numpy().sum()))
             except Exception as exc:  # noqa: BLE001  keep the eager numbers
                 graph_error = f"{type(exc).__name__}: {exc}"
+        frame = _time_frames(sim, graph, start, device) if graph_error is None and graph else {}
         _sync(device)
         used1 = _used(device)
         best = min(graph.values(), default=(math.nan, 0))
@@ -240,6 +243,7 @@ def role_new(sizes, device, folder: Path, dump: Path | None, term_savings: bool 
             "graph_threads_cached_step_ms": graph.get("threads_cached", (math.nan,))[0] * 1e3,
             "graph_threads_cached_sliced_step_ms": graph.get("threads_cached_sliced", (math.nan,))[0] * 1e3,
             "graph_best": min(graph, key=graph.get) if graph else None,
+            **frame,
             "eager_step_ms": eager_s * 1e3,
             "eager_particle_steps_per_s": sim.fluid_count / eager_s,
             "eager_and_breakdown_kernels": ("rows" if auto_rows else "threads") + (" sliced" if auto_sliced else ""),
@@ -265,6 +269,44 @@ def role_new(sizes, device, folder: Path, dump: Path | None, term_savings: bool 
                 _emit(rows, row)
             break
     return rows
+
+
+def _time_frames(sim, graph: dict, start: dict, device, steps: int = 40) -> dict:
+    """Whole frames through ``Solver.run_frame`` (the path of ``Simulation(graph=True)``: the frame's step
+    loop in one graph where CUDA instantiates it, else a graph per step with a host check) in the fastest
+    replay form, from the same start state: ms per step over about ``steps`` adaptive steps, after one
+    frame of capture."""
+    solver = sim.solver
+    best = min(graph, key=graph.get)
+    use_rows, cache, sliced = {v: (r, c, s) for v, r, c, s in VARIANTS}[best]
+    try:
+        sim.load_state_dict(start)
+        a, b = sim._state, sim._next
+        solver.set_row_kernels(use_rows)
+        solver.set_sliced_neighbors(sliced)
+        solver.set_coefficient_cache(cache)
+        solver.graph_mode = None
+        dt = float(sim.last_step.dt) if sim.last_step is not None else 1.0e-5
+        solver.run_frame(a, b, 0.0, 3.0 * dt)  # capture and first launch
+        _sync(device)
+        t0 = time.perf_counter()
+        _, taken = solver.run_frame(a, b, 0.0, steps * dt)
+        _sync(device)
+        wall = time.perf_counter() - t0
+        mode = solver.graph_mode
+        out = {
+            "frame_form": best,
+            "frame_mode": mode,
+            "frame_cell_grid": bool(solver.neighbors.cell_grid),
+            "frame_steps": taken,
+            "frame_step_ms": wall / max(taken, 1) * 1e3,
+            "frame_steps_per_s": taken / wall,
+        }
+    except Exception as exc:  # noqa: BLE001  report it, keep the replay numbers
+        out = {"frame_error": f"{type(exc).__name__}: {exc}"}
+    solver.graph_mode = None
+    solver.set_cell_grid(False)
+    return out
 
 
 TERM_CASES = {
@@ -652,6 +694,16 @@ def main(argv=None) -> int:
     cols += ["eager_particle_steps_per_s", "new_graph_speedup", "bytes_per_fluid_particle", "bytes_per_particle"]
     print(f"card: {card}")
     print(markdown_table([r for r in rows if r.get("engine") in ("new", "old", "example_sph")], cols))
+    frames = [
+        "fluid",
+        "frame_form",
+        "frame_mode",
+        "frame_cell_grid",
+        "frame_steps",
+        "frame_step_ms",
+        "frame_steps_per_s",
+    ]
+    print(markdown_table([r for r in rows if r.get("engine") == "new"], frames))
     cols2 = [
         "fluid",
         "graph_rows_step_ms",
