@@ -273,14 +273,12 @@ class ConjugateGradientSolver(_CapturedSolve):
             if not d_ad > 0.0:
                 break
             alpha = rz / d_ad
-            wp.launch(
-                pk.solve_cg_step, dim=n, inputs=[alpha, ws.d, ws.ad], outputs=[pressure, ws.r], device=self.device
-            )
+            step_inputs = [alpha, ws.d, ws.ad, diag]
+            wp.launch(pk.solve_cg_step, dim=n, inputs=step_inputs, outputs=[pressure, ws.r, ws.z], device=self.device)
             it += 1
             rel = self.dots.norm(ws.r) / b_norm
             if rel <= self.tolerance:
                 break
-            wp.launch(pk.solve_cg_precondition, dim=n, inputs=[ws.r, diag], outputs=[ws.z], device=self.device)
             rz_new = self.dots.host(ws.r, ws.z)
             beta = rz_new / rz
             rz = rz_new
@@ -306,15 +304,14 @@ class ConjugateGradientSolver(_CapturedSolve):
             op.apply(ws.d, ws.ad)
             inner(ws.d, ws.ad, red[3:4])
             wp.launch(stk.cg_alpha, dim=1, inputs=[red, ctrl, cg], device=d)
-            step_inputs = [cg, ctrl, ws.d, ws.ad]
-            wp.launch(pk.solve_cg_step_device, dim=n, inputs=step_inputs, outputs=[pressure, ws.r], device=d)
+            step_inputs = [cg, ctrl, ws.d, ws.ad, diag]
+            wp.launch(pk.solve_cg_step_device, dim=n, inputs=step_inputs, outputs=[pressure, ws.r, ws.z], device=d)
             inner(ws.r, ws.r, red[1:2])
             wp.launch(stk.cg_check, dim=1, inputs=[red, tol, max_it], outputs=[ctrl, rel], device=d)
             wp.capture_if(ctrl[0:1], new_direction)
 
         def new_direction():
-            wp.launch(pk.solve_cg_precondition, dim=n, inputs=[ws.r, diag], outputs=[ws.z], device=d)
-            inner(ws.r, ws.z, red[4:5])
+            inner(ws.r, ws.z, red[4:5])  # z = r / diag came with the step
             wp.launch(stk.cg_beta, dim=1, inputs=[red, cg], device=d)
             wp.launch(pk.solve_cg_direction_device, dim=n, inputs=[ws.z, cg], outputs=[ws.d], device=d)
 

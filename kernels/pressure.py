@@ -379,13 +379,19 @@ def solve_cg_step(
     alpha: float,
     direction: wp.array(dtype=float),
     operator_direction: wp.array(dtype=float),
+    ppe_diag: wp.array(dtype=float),
     # outputs
     pressure: wp.array(dtype=float),
     residual: wp.array(dtype=float),
+    z: wp.array(dtype=float),
 ):
+    # x += alpha d, r -= alpha A d, and the next preconditioned residual z = r / diag in the same pass
+    # (solve_cg_precondition's arithmetic; unused after the last iteration)
     i = wp.tid()
     pressure[i] = pressure[i] + alpha * direction[i]
-    residual[i] = residual[i] - alpha * operator_direction[i]
+    r = residual[i] - alpha * operator_direction[i]
+    residual[i] = r
+    z[i] = r / ppe_diag[i]
 
 
 @wp.kernel
@@ -394,9 +400,11 @@ def solve_cg_step_device(
     ctrl: wp.array(dtype=wp.int32),
     direction: wp.array(dtype=float),
     operator_direction: wp.array(dtype=float),
+    ppe_diag: wp.array(dtype=float),
     # outputs
     pressure: wp.array(dtype=float),
     residual: wp.array(dtype=float),
+    z: wp.array(dtype=float),
 ):
     # solve_cg_step with alpha (cg[0], rounded to float32 as a kernel argument would be) from the device
     if ctrl[3] != 0:
@@ -404,7 +412,9 @@ def solve_cg_step_device(
     i = wp.tid()
     alpha = float(cg[0])
     pressure[i] = pressure[i] + alpha * direction[i]
-    residual[i] = residual[i] - alpha * operator_direction[i]
+    r = residual[i] - alpha * operator_direction[i]
+    residual[i] = r
+    z[i] = r / ppe_diag[i]
 
 
 @wp.kernel
