@@ -157,9 +157,7 @@ class NeighborList:
             return
         if check is None:
             self.total = self.slots_in_use()
-            if self.index.shape[0] < self.total:
-                # 25% headroom so the list is not reallocated every step as a drop spreads.
-                self.index = wp.zeros(int(self.total * 1.25) + 16, dtype=wp.int32, device=self.device)
+            self._fit(self.total)
         else:
             from .kernels import step as stk
 
@@ -179,6 +177,14 @@ class NeighborList:
             fill_kernel, inputs = nk.fill_neighbors, [self.grid.id, particle_x, self.radius, *row_args]
         wp.launch(fill_kernel, dim=fluid_count, inputs=inputs, outputs=[self.index, self.count], device=self.device)
 
+    def _fit(self, total: int) -> bool:
+        """Grow the list to hold ``total`` entries, if it cannot; True if it grew (host path only)."""
+        if self.index.shape[0] >= total:
+            return False
+        # 25% headroom so the list is not reallocated every step as a drop spreads.
+        self.index = wp.zeros(int(total * 1.25) + 16, dtype=wp.int32, device=self.device)
+        return True
+
     def _build_serial(self, particle_x: wp.array, fluid_count: int, check) -> None:
         def run():
             wp.launch(
@@ -192,9 +198,7 @@ class NeighborList:
         run()
         if check is None:
             self.total = int(self._total.numpy()[0])
-            if self.index.shape[0] < self.total:
-                # 25% headroom so the list is not reallocated every step as a drop spreads.
-                self.index = wp.zeros(int(self.total * 1.25) + 16, dtype=wp.int32, device=self.device)
+            if self._fit(self.total):
                 run()
         else:
             from .kernels import step as stk

@@ -92,9 +92,7 @@ class Solver:
         self.spec = model.spec
         self.device = model.device
         num = self.spec.numerics
-        self.neighbors = NeighborList(
-            self.spec.support_radius, self.spec.dimension, self.device, grid_dim=grid_dim_for(self.spec)
-        )
+        self.neighbors = self._neighbor_list()
         self.terms = [t(model) for t in active_terms(self.spec)]
         self.fixed_ppe_iterations = fixed_ppe_iterations
         self.pressure_solver = make_pressure_solver(num, self.device, fixed_iterations=fixed_ppe_iterations)
@@ -167,17 +165,15 @@ class Solver:
         nb = self.neighbors
         if nb.cell_grid == on:
             return
-        new = NeighborList(
-            self.spec.support_radius,
-            self.spec.dimension,
-            self.device,
-            grid_dim=grid_dim_for(self.spec),
-            sliced=nb.sliced,
-            cell_grid=on,
-        )
+        new = self._neighbor_list(sliced=nb.sliced, cell_grid=on)
         new.reserve(self.model.particle_count, nb.index.shape[0])
         self.neighbors = new
         self._graphs.clear()
+
+    def _neighbor_list(self, **layout) -> NeighborList:
+        return NeighborList(
+            self.spec.support_radius, self.spec.dimension, self.device, grid_dim=grid_dim_for(self.spec), **layout
+        )
 
     def set_coefficient_cache(self, on: bool) -> None:
         """Switch the a_ij cache of the PPE on or off (drops captured graphs)."""
