@@ -20,6 +20,8 @@ counts (cell_start) -> ``scatter_points`` (atomic cursor per slot: an arbitrary 
 
 import warp as wp
 
+from .neighbors import append_entry, is_neighbor
+
 wp.set_module_options({"enable_backward": False})
 
 
@@ -148,10 +150,8 @@ def count_neighbors_cells(
                 first = cell_start[s]
                 for k in range(first, first + cell_count[s]):
                     j = cell_points[k]
-                    if j != i:
-                        d = xi - particle_x[j]
-                        if wp.dot(d, d) < r2:
-                            n += 1
+                    if is_neighbor(i, j, xi, particle_x[j], r2):
+                        n += 1
     neighbor_count[i] = n
 
 
@@ -171,7 +171,7 @@ def fill_neighbors_cells(
     neighbor_index: wp.array(dtype=wp.int32),
     neighbor_count: wp.array(dtype=wp.int32),
 ):
-    # the rows of fill_neighbors (kernels/neighbors.py), from this grid
+    # the rows of fill_neighbors (kernels/neighbors.py: the same test and append), from this grid
     i = wp.tid()
     xi = particle_x[i]
     r2 = radius * radius
@@ -185,11 +185,7 @@ def fill_neighbors_cells(
                 first = cell_start[s]
                 for m in range(first, first + cell_count[s]):
                     j = cell_points[m]
-                    if j != i:
-                        d = xi - particle_x[j]
-                        if wp.dot(d, d) < r2:
-                            if k < capacity:
-                                neighbor_index[k] = j
-                            k += stride
+                    if is_neighbor(i, j, xi, particle_x[j], r2):
+                        k = append_entry(neighbor_index, k, stride, capacity, j)
     if k - stride >= capacity:
         neighbor_count[i] = 0  # a row that does not fit is emptied: later passes never read past the list

@@ -25,6 +25,24 @@ wp.set_module_options({"enable_backward": False})
 NEIGHBOR_SLICE = 32  # rows per slice of the sliced layout: one warp
 
 
+@wp.func
+def is_neighbor(i: int, j: int, xi: wp.vec3, xj: wp.vec3, r2: float):
+    """Whether particle j (at xj) is in particle i's list: another particle strictly inside the support."""
+    if j == i:
+        return False
+    d = xi - xj
+    return wp.dot(d, d) < r2
+
+
+@wp.func
+def append_entry(neighbor_index: wp.array(dtype=wp.int32), k: int, stride: int, capacity: int, j: int):
+    """Write entry j at slot k unless the list is full (entries past ``capacity`` are only counted); the
+    row's next slot."""
+    if k < capacity:
+        neighbor_index[k] = j
+    return k + stride
+
+
 @wp.kernel
 def count_neighbors(
     grid: wp.uint64,
@@ -40,10 +58,8 @@ def count_neighbors(
     j = int(0)
     r2 = radius * radius
     while wp.hash_grid_query_next(query, j):
-        if j != i:
-            d = xi - particle_x[j]
-            if wp.dot(d, d) < r2:
-                n += 1
+        if is_neighbor(i, j, xi, particle_x[j], r2):
+            n += 1
     neighbor_count[i] = n
 
 
@@ -67,12 +83,8 @@ def fill_neighbors(
     j = int(0)
     r2 = radius * radius
     while wp.hash_grid_query_next(query, j):
-        if j != i:
-            d = xi - particle_x[j]
-            if wp.dot(d, d) < r2:
-                if k < capacity:
-                    neighbor_index[k] = j
-                k += stride
+        if is_neighbor(i, j, xi, particle_x[j], r2):
+            k = append_entry(neighbor_index, k, stride, capacity, j)
     if k - stride >= capacity:
         neighbor_count[i] = 0  # a row that does not fit is emptied: later passes never read past the list
 
@@ -100,12 +112,8 @@ def build_neighbors_serial(
         query = wp.hash_grid_query(grid, xi, radius)
         j = int(0)
         while wp.hash_grid_query_next(query, j):
-            if j != i:
-                d = xi - particle_x[j]
-                if wp.dot(d, d) < r2:
-                    if k < capacity:
-                        neighbor_index[k] = j
-                    k += 1
+            if is_neighbor(i, j, xi, particle_x[j], r2):
+                k = append_entry(neighbor_index, k, 1, capacity, j)
         neighbor_start[i] = first
         neighbor_count[i] = k - first
         if k > capacity:
