@@ -206,11 +206,7 @@ def role_new(sizes, device, folder: Path, dump: Path | None, term_savings: bool 
             if graph_error is not None:
                 break
             try:
-                sim.load_state_dict(start)
-                a, b = sim._state, sim._next
-                solver.set_row_kernels(use_rows)
-                solver.set_sliced_neighbors(sliced)
-                solver.set_coefficient_cache(cache)
+                a, b = _use_form(sim, start, use_rows, cache, sliced)
                 solver.launch_steps(a, b, 1)  # capture
 
                 def replay(a=a, b=b, solver=solver, chunk=chunk):
@@ -271,6 +267,16 @@ def role_new(sizes, device, folder: Path, dump: Path | None, term_savings: bool 
     return rows
 
 
+def _use_form(sim, start: dict, use_rows: bool, cache: bool, sliced: bool):
+    """Restore the start state and switch the solver to one kernel form; the (a, b) states to step."""
+    sim.load_state_dict(start)
+    solver = sim.solver
+    solver.set_row_kernels(use_rows)
+    solver.set_sliced_neighbors(sliced)
+    solver.set_coefficient_cache(cache)
+    return sim._state, sim._next
+
+
 def _time_frames(sim, graph: dict, start: dict, device, steps: int = 40) -> dict:
     """Whole frames through ``Solver.run_frame`` (the path of ``Simulation(graph=True)``: the frame's step
     loop in one graph where CUDA instantiates it, else a graph per step with a host check) in the fastest
@@ -280,11 +286,7 @@ def _time_frames(sim, graph: dict, start: dict, device, steps: int = 40) -> dict
     best = min(graph, key=graph.get)
     use_rows, cache, sliced = {v: (r, c, s) for v, r, c, s in VARIANTS}[best]
     try:
-        sim.load_state_dict(start)
-        a, b = sim._state, sim._next
-        solver.set_row_kernels(use_rows)
-        solver.set_sliced_neighbors(sliced)
-        solver.set_coefficient_cache(cache)
+        a, b = _use_form(sim, start, use_rows, cache, sliced)
         solver.graph_mode = None
         dt = float(sim.last_step.dt) if sim.last_step is not None else 1.0e-5
         solver.run_frame(a, b, 0.0, 3.0 * dt)  # capture and first launch
