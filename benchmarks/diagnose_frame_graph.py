@@ -28,8 +28,7 @@ from pathlib import Path
 import warp as wp
 
 from benchmarks.bench_gpu_speed import _scene_file
-
-ROOT = Path(__file__).resolve().parents[1]
+from benchmarks.common import RESULTS, write_json
 
 
 @wp.kernel
@@ -85,6 +84,20 @@ def _try(name, body, running, device) -> dict:
     return row
 
 
+def _run_piece(sim, snapshot: dict, name: str, label: str, solver_name: str, device) -> dict:
+    """One piece from the snapshot state (its closures made after the restore, so on the fresh arrays), with
+    the buffers a capture may not allocate; the row is printed and returned."""
+    sim.load_state_dict(snapshot)
+    sim.solver.neighbors.reserve_rows(sim.model.fluid_count)
+    if sim.solver.grad_p_saved is None:
+        sim.solver.grad_p_saved = wp.zeros(sim.model.fluid_count, dtype=wp.vec3, device=device)
+    sim.solver._set_clock(sim.time, sim.time + 1.0e-3)
+    pieces, running = _pieces(sim)
+    row = {**_try(label, pieces[name], running, device), "solver": solver_name}
+    print(json.dumps(row), flush=True)
+    return row
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cuda:0")
@@ -110,34 +123,16 @@ def main(argv=None) -> int:
         sim.step()
         sim.step()
         snapshot = sim.state_dict()
-        pieces, running = _pieces(sim)
-        sim.solver.neighbors.reserve_rows(sim.model.fluid_count)
         prepare = getattr(sim.solver.pressure_solver, "prepare_capture", None)
         if prepare is not None:
             prepare(sim.model.fluid_count)
-        if sim.solver.grad_p_saved is None:
-            sim.solver.grad_p_saved = wp.zeros(sim.model.fluid_count, dtype=wp.vec3, device=args.device)
-        for name, body in pieces.items():
-            if solver_name == "cg" and name not in ("step_body",):
-                continue
-            sim.solver._set_clock(sim.time, sim.time + 1.0e-3)
-            row = _try(name, body, running, args.device)
-            row["solver"] = solver_name
-            rows.append(row)
-            print(json.dumps(row), flush=True)
+        for name in ("empty", "hash_grid", "neighbor_list", "forces", "step_body"):
+            if solver_name == "jacobi" or name == "step_body":
+                rows.append(_run_piece(sim, snapshot, name, name, solver_name, args.device))
         # the same with the kernels-only CellGrid in place of wp.HashGrid (what run_frame's loop uses on CUDA)
         sim.solver.set_cell_grid(True)
-        sim.solver.neighbors.reserve_rows(sim.model.fluid_count)
-        cell_pieces, running = _pieces(sim)
         for name in ("neighbor_list", "step_body"):
-            sim.load_state_dict(snapshot)
-            if sim.solver.grad_p_saved is None:
-                sim.solver.grad_p_saved = wp.zeros(sim.model.fluid_count, dtype=wp.vec3, device=args.device)
-            sim.solver._set_clock(sim.time, sim.time + 1.0e-3)
-            row = _try("cell_grid_" + name, cell_pieces[name], running, args.device)
-            row["solver"] = solver_name
-            rows.append(row)
-            print(json.dumps(row), flush=True)
+            rows.append(_run_piece(sim, snapshot, name, "cell_grid_" + name, solver_name, args.device))
         sim.solver.set_cell_grid(False)
         # the engine's own path: run_frame (falls back and warns if the loop graph is refused)
         import warnings
@@ -156,9 +151,9 @@ def main(argv=None) -> int:
             }
         )
         print(json.dumps(rows[-1]), flush=True)
-    out = ROOT / "benchmarks" / "results" / f"frame_graph_{args.tag}.json"
-    out.write_text(
-        json.dumps({"device": wp.get_device(args.device).name, "warp": wp.__version__, "rows": rows}, indent=1)
+    out = write_json(
+        RESULTS / f"frame_graph_{args.tag}.json",
+        {"device": wp.get_device(args.device).name, "warp": wp.__version__, "rows": rows},
     )
     print(f"wrote {out}")
     return 0
