@@ -6,33 +6,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import warp as wp
+from conftest import assert_same_lists, load_scene, point_cloud
 
+from dropsph_warp import Simulation
 from dropsph_warp.cell_grid import CellGrid
 from dropsph_warp.kernels import step as stk
 from dropsph_warp.neighbors import NeighborList, brute_force_neighbors
-
-
-def _cloud(count: int, dimension: int, seed: int) -> tuple[np.ndarray, wp.array]:
-    rng = np.random.default_rng(seed)
-    pts = rng.uniform(-0.004, 0.004, size=(count, 3))
-    pts[: count // 4] = np.round(pts[: count // 4] / 3e-4) * 3e-4  # some on cell faces (floor at the edge)
-    if dimension == 2:
-        pts[:, 2] = 0.0
-    return pts, wp.array(pts.astype(np.float32), dtype=wp.vec3, device="cpu")
-
-
-def _rows_equal(a: NeighborList, b: NeighborList) -> None:
-    np.testing.assert_array_equal(a.start.numpy(), b.start.numpy())
-    np.testing.assert_array_equal(a.count.numpy(), b.count.numpy())
-    assert a.total == b.total
-    np.testing.assert_array_equal(a.index.numpy()[: a.total], b.index.numpy()[: b.total])
 
 
 @pytest.mark.parametrize("dimension", [2, 3])
 @pytest.mark.parametrize("sliced", [False, True])
 @pytest.mark.parametrize("grid_dim", [None, 7, 3])
 def test_cell_grid_rows_are_the_hash_grid_rows_in_order(dimension, sliced, grid_dim):
-    pts, x = _cloud(1100, dimension, 2 * dimension + 1)
+    pts, x = point_cloud(1100, dimension, 2 * dimension + 1, snap=3e-4)
     radius = 0.0012 if dimension == 3 else 0.0006
     kw = {"grid_dim": grid_dim, "sliced": sliced, "serial": False}
     hashed, cells = (
@@ -43,12 +29,12 @@ def test_cell_grid_rows_are_the_hash_grid_rows_in_order(dimension, sliced, grid_
     for rows in (1100, 777):
         hashed.build(x, rows)
         cells.build(x, rows)
-        _rows_equal(hashed, cells)
+        assert_same_lists(hashed, cells)
     assert cells.as_sets() == brute_force_neighbors(pts, 777, radius)
 
 
 def test_cells_hold_their_points_in_index_order():
-    pts, x = _cloud(3000, 3, 9)
+    pts, x = point_cloud(3000, 3, 9, snap=3e-4)
     grid = CellGrid(5, 5, 5, "cpu")  # 125 slots: many cells alias into each
     grid.build(x, 0.0009)
     start, count, points = grid.cell_start.numpy(), grid.cell_count.numpy(), grid.cell_points.numpy()
@@ -62,7 +48,7 @@ def test_cells_hold_their_points_in_index_order():
 
 
 def test_cell_grid_overflow_is_flagged_like_the_hash_grid():
-    pts, x = _cloud(600, 3, 17)
+    pts, x = point_cloud(600, 3, 17, snap=3e-4)
     nl = NeighborList(0.0015, 3, "cpu", cell_grid=True)
     nl.build(x, len(pts))
     full = nl.total
@@ -79,10 +65,6 @@ def test_cell_grid_overflow_is_flagged_like_the_hash_grid():
 def test_frame_loop_on_the_cell_grid_equals_hash_grid_steps(mode):
     """What a CUDA frame loop runs (run_frame switches to the cell grid there): the whole frame captured with
     the cell grid inside the loop gives the host-driven hash-grid steps bit for bit (CG, wall images)."""
-    from conftest import load_scene
-
-    from dropsph_warp import Simulation
-
     spec = load_scene(
         "droplet_on_plate.toml",
         "numerics.particle_spacing=5e-4",

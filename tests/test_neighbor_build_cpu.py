@@ -7,28 +7,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import warp as wp
+from conftest import assert_same_lists, point_cloud
 
 from dropsph_warp.kernels import step as stk
 from dropsph_warp.neighbors import NeighborList, brute_force_neighbors
 
 
-def _cloud(count: int, dimension: int, seed: int) -> tuple[np.ndarray, wp.array]:
-    pts = np.random.default_rng(seed).uniform(-0.004, 0.004, size=(count, 3))
-    if dimension == 2:
-        pts[:, 2] = 0.0
-    return pts, wp.array(pts.astype(np.float32), dtype=wp.vec3, device="cpu")
-
-
-def _same_lists(a: NeighborList, b: NeighborList, rows: int) -> None:
-    np.testing.assert_array_equal(a.start.numpy(), b.start.numpy())
-    np.testing.assert_array_equal(a.count.numpy(), b.count.numpy())
-    assert a.total == b.total
-    np.testing.assert_array_equal(a.index.numpy()[: a.total], b.index.numpy()[: b.total])
-
-
 @pytest.mark.parametrize("dimension", [2, 3])
 def test_serial_build_equals_count_scan_fill(dimension):
-    pts, x = _cloud(1200, dimension, 5 + dimension)
+    pts, x = point_cloud(1200, dimension, 5 + dimension)
     radius = 0.0012 if dimension == 3 else 0.0005
     serial, parallel = NeighborList(radius, dimension, "cpu"), NeighborList(radius, dimension, "cpu", serial=False)
     assert serial.serial and not parallel.serial
@@ -37,14 +24,14 @@ def test_serial_build_equals_count_scan_fill(dimension):
     for rows in (1200, 901, 0):  # every particle, a prefix (walls as non-rows), none
         serial.build(x, rows)
         parallel.build(x, rows)
-        _same_lists(serial, parallel, rows)
+        assert_same_lists(serial, parallel)
     serial.build(x, 901)
     assert serial.as_sets() == brute_force_neighbors(pts, 901, radius)
     assert serial.count.numpy().sum() > 8 * 901
 
 
 def test_serial_build_grows_the_list_and_flags_overflow_like_the_fill():
-    pts, x = _cloud(700, 3, 13)
+    pts, x = point_cloud(700, 3, 13)
     serial, parallel = NeighborList(0.0015, 3, "cpu"), NeighborList(0.0015, 3, "cpu", serial=False)
     serial.build(x, len(pts))  # host path: starts empty, grows, rebuilds
     full = serial.total
@@ -70,8 +57,8 @@ def test_serial_build_grows_the_list_and_flags_overflow_like_the_fill():
 
 @pytest.mark.parametrize("grid_dim", [3, 7, 40])
 def test_grid_size_does_not_change_rows_or_their_order(grid_dim):
-    pts, x = _cloud(900, 3, 21)
+    pts, x = point_cloud(900, 3, 21)
     reference, small = NeighborList(0.0012, 3, "cpu"), NeighborList(0.0012, 3, "cpu", grid_dim=grid_dim)
     reference.build(x, 800)
     small.build(x, 800)
-    _same_lists(reference, small, 800)
+    assert_same_lists(reference, small)

@@ -9,7 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import warp as wp
-from conftest import load_scene
+from conftest import load_scene, point_cloud
 
 from dropsph_warp import Simulation
 from dropsph_warp.kernels import step as stk
@@ -19,16 +19,9 @@ from dropsph_warp.plan import describe_plan, planned_kernels
 from dropsph_warp.reductions import DeviceScan
 
 
-def _cloud(count: int, dimension: int, seed: int) -> tuple[np.ndarray, wp.array]:
-    pts = np.random.default_rng(seed).uniform(-0.004, 0.004, size=(count, 3))
-    if dimension == 2:
-        pts[:, 2] = 0.0
-    return pts, wp.array(pts.astype(np.float32), dtype=wp.vec3, device="cpu")
-
-
 @pytest.mark.parametrize("dimension", [2, 3])
 def test_sliced_rows_are_the_compact_rows_in_order(dimension):
-    pts, x = _cloud(1000, dimension, 3 + dimension)
+    pts, x = point_cloud(1000, dimension, 3 + dimension)
     query = 777  # not a multiple of the slice: the last slice is partial
     radius = 0.0012 if dimension == 3 else 0.0005
     compact, sliced = NeighborList(radius, dimension, "cpu"), NeighborList(radius, dimension, "cpu", sliced=True)
@@ -57,7 +50,7 @@ def test_sliced_rows_are_the_compact_rows_in_order(dimension):
 
 
 def test_sliced_overflow_is_flagged_and_safe():
-    pts, x = _cloud(600, 3, 11)
+    pts, x = point_cloud(600, 3, 11)
     nl = NeighborList(0.0015, 3, "cpu", sliced=True)
     nl.build(x, len(pts))
     full = nl.total
