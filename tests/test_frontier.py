@@ -8,7 +8,10 @@ import math
 
 import pytest
 
+from benchmarks.frontier.cases import hydrostatic
 from benchmarks.frontier.sweep import (
+    BASE,
+    GRAPH,
     convergence_order,
     pareto_front,
     plan_runs,
@@ -58,6 +61,17 @@ def test_full_plan_sweeps_every_factor():
     assert len({r[2] for r in runs}) >= 3  # resolution levels
     assert {"isph-cg-1e-4", "isph-jacobi-1e-4", "isph-cg-1e-3", "isph-cg-1e-5", "isph-h2", "wcsph"} <= configs
     assert {"isph-cfl0.1", "isph-cfl0.5"} <= configs
+    levels = {r[2] for r in runs}
+    assert {r[2] for r in runs if r[3] is GRAPH} == levels  # the graph form at every level, like the base
+
+
+def test_graph_configuration_runs_the_base_steps_as_one_graph():
+    assert GRAPH.overrides()[-2:] == ["numerics.step_retries=0", "numerics.frame_graph=true"]
+    base = hydrostatic(BASE, 10, "cpu")
+    graph = hydrostatic(GRAPH, 10, "cpu")
+    # the same steps: only the way they are launched differs
+    assert graph["steps"] == base["steps"]
+    assert graph["error"] == pytest.approx(base["error"], rel=1e-6)
 
 
 def test_bench_cli_rejects_unknown_case(capsys):

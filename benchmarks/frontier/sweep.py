@@ -5,7 +5,8 @@ WCSPH baseline over the validation cases; write JSON, a markdown table and one P
     dropsph bench ...                       (the same, from a source checkout)
 
 Sweep (one factor at a time around the base configuration ISPH, CG, tolerance 1e-4, support ratio
-h/dx = 3, CFL 0.25): the base ISPH and the base WCSPH at every resolution level of a case, then the variants
+h/dx = 3, CFL 0.25): the base ISPH, the base WCSPH and the base ISPH advanced as one device graph per advance
+(``isph-cg-1e-4-graph``: its fastest form, no step retries) at every resolution level of a case, then the variants
 (Jacobi; CG at 1e-3 and 1e-5; support ratio 2; CFL 0.1 and 0.5; WCSPH at support 2 and at CFL 0.1) at the
 middle level.  Runs are ordered so that the levels come first and the variants after them; with
 ``--budget`` a run that would not fit the remaining time (predicted from the coarser level) is skipped and
@@ -34,6 +35,9 @@ from benchmarks.frontier.cases import CASES, REPO, Config, goal, impact_paramete
 
 BASE = Config("isph-cg-1e-4")
 WCSPH = Config("wcsph", scheme="wcsph")
+# the base ISPH in its fastest form: the same steps advanced as one device graph per advance (CUDA graph
+# with the PPE loop in capture_while on a GPU, Warp's API capture on the CPU); WCSPH has no graph path
+GRAPH = Config("isph-cg-1e-4-graph", frame_graph=True)
 VARIANTS = [
     Config("isph-jacobi-1e-4", solver="jacobi"),
     Config("isph-cg-1e-3", tolerance=1.0e-3),
@@ -86,6 +90,7 @@ def plan_runs(mode: str, cases: list[str]) -> list[tuple[str, int, float, Config
             runs.append((case, dim, level, WCSPH))
             if mode == "smoke":
                 break
+            runs.append((case, dim, level, GRAPH))
     if mode == "smoke":
         return [r for r in runs if r[3] is BASE or r[0] == "hydrostatic"]
     for case in cases:
@@ -207,11 +212,12 @@ def analyse(rows: list[dict]) -> dict:
                 )
         same_level = []
         for r in mine:
-            if r["config"] == BASE.name:
+            if r["config"] in (BASE.name, GRAPH.name):
                 w = [x for x in mine if x["config"] == WCSPH.name and x["level"] == r["level"]]
                 if w:
                     same_level.append(
                         {
+                            "config": r["config"],
                             "level": r["level"],
                             "isph_error": r["error"],
                             "wcsph_error": w[0]["error"],
@@ -285,7 +291,13 @@ def summary_markdown(result: dict) -> str:
         )
         eq = a["wcsph_over_isph_time_at_equal_error"]
         eq_s = ", ".join(f"{x['config']}@{x['level']:g}: {x['ratio']:.2g}" for x in eq) or "no overlap"
-        sl = ", ".join(f"{x['level']:g}: {x['wcsph_over_isph_time']:.2g}" for x in a["same_level"]) or "n/a"
+        sl = (
+            ", ".join(
+                f"{x['level']:g}{' graph' if x.get('config') == GRAPH.name else ''}: {x['wcsph_over_isph_time']:.2g}"
+                for x in a["same_level"]
+            )
+            or "n/a"
+        )
         lines.append(
             f"| {case} | {a['goal']} | {best_s} | {g(a['order_isph'])} | {g(a['order_wcsph'])} | "
             f"{g(a['wcsph_over_isph_time_meeting_goal'])} | {eq_s} | {sl} |"
