@@ -105,7 +105,11 @@ def _isph_stages(spec: SceneSpec) -> list[PlanStage]:
 def _wcsph_stages(spec: SceneSpec) -> list[PlanStage]:
     """The weakly compressible tail of a step (dropsph_warp/wcsph_solver.py): no pressure solve."""
     stages = [
-        PlanStage("time_step", ("compute_step_maxima",), "acoustic CFL dt = cfl dx / (c0 + |u|max), NaN guard"),
+        PlanStage(
+            "time_step",
+            ("compute_step_maxima", "compute_time_step"),
+            "acoustic CFL dt = cfl dx / (c0 + |u|max) on the device, NaN guard",
+        ),
         PlanStage(
             "wcsph_rates",
             ("eval_wcsph_rates",),

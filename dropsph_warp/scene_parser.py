@@ -861,12 +861,6 @@ class _Parser:
                 "the device and cannot go back to retry a rejected one",
                 related=self.keys("numerics.step_retries"),
             )
-        if numerics.scheme != "isph":
-            self.fail(
-                ("numerics", "frame_graph"),
-                f'needs numerics.scheme = "isph" (it is "{numerics.scheme}"): the WCSPH baseline has no graph path',
-                related=self.keys("numerics.scheme"),
-            )
 
     def _check_akinci_weight(self, physics: PhysicsSpec, numerics: NumericsSpec) -> None:
         """Akinci's K exists only while cohesion outweighs the curvature term on the lattice (K = 1 / sigma per

@@ -25,12 +25,11 @@ the CPU device.
 from __future__ import annotations
 
 import math
-import warnings
-from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
+from .frame_graph import FrameGraphSolver, SimulationError, StepInfo
 from .kernels import density as dk
 from .kernels import free_surface as fk
 from .kernels import integrate as ik
@@ -38,28 +37,11 @@ from .kernels import pressure as pk
 from .kernels import shifting as sk
 from .kernels import step as stk
 from .model import Model, State
-from .neighbors import NeighborList, grid_dim_for
 from .pressure_solvers import PressureOperator, SolveResult, launch_rows, make_pressure_solver
 from .terms import StepContext, accumulate_accelerations, active_terms
 
 
-class SimulationError(RuntimeError):
-    """The simulation cannot continue (non-finite values, time step collapse)."""
-
-
-@dataclass
-class StepInfo:
-    """What one step did: dt [s], PPE iterations and relative residual, wall-guard activations."""
-
-    dt: float
-    ppe_iterations: int
-    ppe_residual: float
-    ppe_converged: bool
-    max_speed: float
-    guard_hits: int
-
-
-class Solver:
+class Solver(FrameGraphSolver):
     """Advances a :class:`State` of a :class:`Model` by one ISPH step. Owns all scratch buffers.
 
     fixed_ppe_iterations: if set, the Jacobi PPE solve runs exactly this many sweeps with no residual
@@ -106,13 +88,7 @@ class Solver:
         self._auto_cache = cache_ppe_coefficients is None
         self.cache_ppe_coefficients = bool(cache_ppe_coefficients)
         self.ppe_coefficients = None
-        d = self.device
-        self.scalars = wp.zeros(stk.SCALAR_COUNT, dtype=wp.float64, device=d)
-        self.flags = wp.zeros(stk.FLAG_COUNT, dtype=wp.int32, device=d)
-        self.neighbors_needed = wp.zeros(1, dtype=wp.int32, device=d)
-        self._host_scalars = np.zeros(stk.SCALAR_COUNT, dtype=np.float64)
-        self._graphs: dict = {}
-        self.graph_mode: str | None = None  # run_frame's: "loop" (capture_while), "step" or "eager" (fallbacks)
+        self._init_frame_graph()
         self._allocate(model.fluid_count)
 
     def _allocate(self, n: int) -> None:
@@ -157,23 +133,6 @@ class Solver:
         self.sliced_neighbors = sliced
         self._choose_neighbor_layout()
         self._graphs.clear()
-
-    def set_cell_grid(self, on: bool) -> None:
-        """Bin the neighbour search with :class:`~dropsph_warp.cell_grid.CellGrid` (True) or ``wp.HashGrid``
-        (False): the same rows in the same order, so the same results; the cell grid is built by launches
-        alone, which a CUDA frame loop needs (drops captured graphs)."""
-        nb = self.neighbors
-        if nb.cell_grid == on:
-            return
-        new = self._neighbor_list(sliced=nb.sliced, cell_grid=on)
-        new.reserve(self.model.particle_count, nb.index.shape[0])
-        self.neighbors = new
-        self._graphs.clear()
-
-    def _neighbor_list(self, **layout) -> NeighborList:
-        return NeighborList(
-            self.spec.support_radius, self.spec.dimension, self.device, grid_dim=grid_dim_for(self.spec), **layout
-        )
 
     def set_coefficient_cache(self, on: bool) -> None:
         """Switch the a_ij cache of the PPE on or off (drops captured graphs)."""
@@ -224,6 +183,7 @@ class Solver:
         lim.fixed_limit = self._fixed_limit()
         lim.dt_min = num.dt_min
         lim.eps = 1e-9 / self.spec.output.fps
+        lim.sound_speed = 0.0
         return lim
 
     # -- the step -------------------------------------------------------------------------------
@@ -243,13 +203,7 @@ class Solver:
         n = self.model.fluid_count
         if n != self.allocated_for:
             self._allocate(n)
-        hs = self._host_scalars
-        hs[:] = 0.0
-        hs[stk.DT_REQUEST] = 0.0 if dt is None else dt
-        hs[stk.DT_CAP] = dt_cap
-        hs[stk.DT_SCALE] = dt_scale
-        self.scalars.assign(hs)
-        self.flags.zero_()
+        self._start_host_step(dt, dt_cap, dt_scale)
         ctx = self._forces(state_in, state_out, self._limits(), check=None)
         scalars = self.scalars.numpy()
         flags = self.flags.numpy()
@@ -414,10 +368,16 @@ class Solver:
         return self.ppe_coefficients if self.ppe_coefficients is not None else self.rhs
 
     # -- the graph path (CUDA) ------------------------------------------------------------------
-    def graph_supported(self) -> str | None:
-        """None if :meth:`run_frame` can run this scene, else why not (CUDA graphs on the GPU; Warp's API
-        capture replays the same launches on the CPU device)."""
-        return None
+    def _prepare_capture(self, n: int) -> None:
+        if self.grad_p_saved is None:
+            self.grad_p_saved = wp.zeros(n, dtype=wp.vec3, device=self.device)
+        self._ensure_coefficients()
+        prepare = getattr(self.pressure_solver, "prepare_capture", None)
+        if prepare is not None:
+            prepare(n)  # the captured solve's buffers: a conditional graph body cannot allocate
+
+    def _frame_residual(self, scalars) -> float:
+        return math.nan if self.fixed_ppe_iterations is not None else float(scalars[stk.PPE_RESIDUAL])
 
     def _step_body(self, a: State, b: State, limits) -> None:
         """One step a -> b and its commit back into a, with no host synchronisation (captured)."""
@@ -426,157 +386,9 @@ class Solver:
         self._launch(stk.set_frame_cap, 1, [], [self.scalars])
         ctx = self._forces(a, b, limits, check=(self.neighbors_needed, self.flags))
         result = self._projection(a, b, ctx, captured=True)
-        # x holds the boundary particles too, but only the fluid part moves
-        self._launch(stk.commit_vec3, n, [b.particle_x, self.flags], [a.particle_x])
-        self._launch(stk.commit_vec3, n, [b.particle_v, self.flags], [a.particle_v])
-        self._launch(stk.commit_float, n, [b.particle_density, self.flags], [a.particle_density])
-        self._launch(stk.commit_float, n, [b.particle_pressure, self.flags], [a.particle_pressure])
-        self._launch(stk.commit_int, n, [b.particle_free_surface, self.flags], [a.particle_free_surface])
+        self._commit(a, b)
         self._launch(stk.restore_vec3, n, [self.grad_p_saved, self.flags], [self.grad_p])
         self._launch(stk.finish_step, 1, [limits, result.iterations], [self.scalars, self.flags])
-
-    def _graph(self, a: State, b: State, loop: bool):
-        key = (id(a), id(b), self.model.fluid_count, self.neighbors.index.shape[0], loop)
-        graph = self._graphs.get(key)
-        if graph is None:
-            n = self.model.fluid_count
-            if self.grad_p_saved is None:
-                self.grad_p_saved = wp.zeros(n, dtype=wp.vec3, device=self.device)
-            nb = self.neighbors
-            nb.reserve(self.model.particle_count, max(nb.index.shape[0], int(nb.total * 1.15) + 1024))
-            nb.reserve_rows(n)
-            self._ensure_coefficients()
-            prepare = getattr(self.pressure_solver, "prepare_capture", None)
-            if prepare is not None:
-                prepare(n)  # the captured solve's buffers: a conditional graph body cannot allocate
-            key = (id(a), id(b), n, nb.index.shape[0], loop)
-            limits = self._limits()
-            running = self.flags[stk.RUNNING : stk.RUNNING + 1]
-            with wp.ScopedCapture(device=self.device, force_module_load=False) as capture:
-                if loop:
-                    wp.capture_while(running, lambda: self._step_body(a, b, limits))
-                else:
-                    self._step_body(a, b, limits)
-            graph = capture.graph
-            self._graphs[key] = graph
-        return graph
-
-    def _set_clock(self, time: float, target: float) -> None:
-        hs = self._host_scalars
-        hs[:] = 0.0
-        hs[stk.TIME] = time
-        hs[stk.TARGET] = target
-        hs[stk.DT_CAP] = math.inf
-        hs[stk.DT_SCALE] = 1.0
-        self.scalars.assign(hs)
-        flags = np.zeros(stk.FLAG_COUNT, dtype=np.int32)
-        flags[stk.RUNNING] = 1
-        self.flags.assign(flags)
-
-    def run_frame(self, a: State, b: State, time: float, target: float) -> tuple[StepInfo, int]:
-        """Steps from ``time`` to ``target`` [s] on the device, state in ``a`` (``b`` is scratch).
-
-        Needs a prior :meth:`step` (it allocates the terms' buffers and compiles the kernels).
-        Returns (the frame's StepInfo: last dt, summed PPE iterations and guard hits, max speed; steps).
-        One CUDA graph launch and one host synchronisation per frame (one per step where the driver
-        has no conditional graph nodes).
-        """
-        why = self.graph_supported()
-        if why is not None:
-            raise RuntimeError(why)
-        if self.graph_mode is None:
-            self.graph_mode = "loop" if wp.is_conditional_graph_supported() else "step"
-            if self.graph_mode == "loop" and wp.get_device(self.device).is_cuda:
-                # wp.HashGrid.build copies from pageable host memory: not allowed in a conditional body
-                self.set_cell_grid(True)
-        while self.graph_mode != "eager":
-            try:
-                graph = self._graph(a, b, self.graph_mode == "loop")
-                break
-            except Exception as exc:  # noqa: BLE001  a driver or Warp that cannot capture this: a simpler graph
-                fallback = "step" if self.graph_mode == "loop" else "eager"
-                warnings.warn(f"{self.graph_mode} graph capture failed ({exc}); using {fallback} mode", stacklevel=2)
-                self.graph_mode = fallback
-                self.set_cell_grid(False)
-        if self.graph_mode == "eager":
-            return self._run_frame_eager(a, b, time, target)
-        loop = self.graph_mode == "loop"
-        self._set_clock(time, target)
-        steps = iterations = guard = unconverged = 0
-        max_speed = 0.0
-        while True:
-            try:
-                wp.capture_launch(graph)
-            except RuntimeError as exc:
-                # CUDA instantiates a graph at its first launch, before anything runs: the H100 (Warp 1.19,
-                # CUDA 13.4) captured the frame loop but refused to instantiate it ("invalid argument").
-                # Nothing has moved yet, so a simpler graph can take the frame over.
-                if steps > 0:
-                    raise
-                fallback = "step" if loop else "eager"
-                warnings.warn(f"{self.graph_mode} graph launch failed ({exc}); using {fallback} mode", stacklevel=2)
-                self.graph_mode = fallback
-                self.set_cell_grid(False)
-                self._graphs.clear()
-                return self.run_frame(a, b, time, target)
-            scalars = self.scalars.numpy()
-            flags = self.flags.numpy()
-            steps += int(flags[stk.STEPS])
-            iterations += int(flags[stk.PPE_ITERATIONS])
-            guard += int(flags[stk.GUARD_HITS])
-            max_speed = max(max_speed, float(scalars[stk.MAX_SPEED_SEEN]))
-            unconverged += int(flags[stk.PPE_UNCONVERGED])
-            error = int(flags[stk.ERROR])
-            if error == stk.ERROR_NEIGHBORS:
-                # grow the list (a step that did not fit left the state untouched) and carry on
-                needed = int(self.neighbors_needed.numpy()[0])
-                self.neighbors.reserve(self.model.particle_count, int(needed * 1.25) + 16)
-                self._set_clock(float(scalars[stk.TIME]), target)
-                graph = self._graph(a, b, loop)
-                continue
-            if error == stk.ERROR_NONFINITE:
-                raise SimulationError(self._nonfinite_message(a))
-            if error == stk.ERROR_DT_MIN:
-                raise SimulationError(self._dt_min_message(scalars))
-            if loop or flags[stk.RUNNING] == 0:
-                break
-            self._set_clock(float(scalars[stk.TIME]), target)
-        residual = math.nan if self.fixed_ppe_iterations is not None else float(scalars[stk.PPE_RESIDUAL])
-        info = StepInfo(float(scalars[stk.DT]), iterations, residual, unconverged == 0, max_speed, guard)
-        return info, steps
-
-    def _run_frame_eager(self, a: State, b: State, time: float, target: float) -> tuple[StepInfo, int]:
-        """run_frame's last resort: host-driven steps, each copied back into ``a``."""
-        eps = 1e-9 / self.spec.output.fps
-        steps = iterations = guard = 0
-        info = None
-        while target - time > eps:
-            info = self.step(a, b, None, target - time)
-            for name in ("particle_x", "particle_v", "particle_density", "particle_pressure", "particle_free_surface"):
-                wp.copy(getattr(a, name), getattr(b, name))
-            time += info.dt
-            steps += 1
-            iterations += info.ppe_iterations
-            guard += info.guard_hits
-        if info is None:
-            return StepInfo(0.0, 0, 0.0, True, 0.0, 0), 0
-        return StepInfo(info.dt, iterations, info.ppe_residual, info.ppe_converged, info.max_speed, guard), steps
-
-    def launch_steps(self, a: State, b: State, count: int) -> None:
-        """Replay ``count`` single-step graphs (adaptive dt, no frame landing) without synchronising:
-        the benchmark's timed loop."""
-        graph = self._graph(a, b, loop=False)
-        self._set_clock(0.0, math.inf)
-        for _ in range(count):
-            wp.capture_launch(graph)
-
-    def _dt_min_message(self, scalars) -> str:
-        dt = float(scalars[stk.DT])
-        return (
-            f"time step {dt:.3e} s fell below numerics.dt_min = {self.spec.numerics.dt_min:.3e} s "
-            f"(max speed {float(scalars[stk.MAX_SPEED]):.3e} m/s, "
-            f"max acceleration {float(scalars[stk.MAX_ACC]):.3e} m/s^2)"
-        )
 
     def persistent_arrays(self) -> dict[str, wp.array]:
         """Scratch arrays a step reads from the previous one (lagged fields) and overwrites: what a retried

@@ -108,10 +108,11 @@ class NumericsSpec:
     fraction of the dimension [-]; None picks 0.8 in 2D and 0.87 in 3D (wall particles count as
     neighbours, so a liquid corner against a wall has div r ~ 0.75 d and must still be flagged).
     curvature_weight: weight w of Akinci's curvature term relative to cohesion (1 = as published) [-].
-    frame_graph: advance each output frame as one device graph (:meth:`dropsph_warp.solver.Solver.run_frame`:
-    a CUDA graph on a GPU, no host round trip between steps; Warp's API capture on the CPU) in ``dropsph run``
-    and :func:`~dropsph_warp.runner.run_scene`; needs ``step_retries = 0`` (a graph cannot retry a step) and
-    the ISPH scheme.  Results equal the host-driven steps bit for bit.
+    frame_graph: advance each output frame as one device graph
+    (:meth:`dropsph_warp.frame_graph.FrameGraphSolver.run_frame`: a CUDA graph on a GPU, no host round trip
+    between steps; Warp's API capture on the CPU) in ``dropsph run`` and :func:`~dropsph_warp.runner.run_scene`,
+    with either scheme; needs ``step_retries = 0`` (a graph cannot retry a step).  Results equal the
+    host-driven steps bit for bit.
     step_retries: how often a rejected step (unconverged PPE, non-finite output, velocity jump) is retried
     from its input at half the dt (0 switches the step guard off; see :mod:`dropsph_warp.guards`).
     initial_overlap: ``"error"`` (fluid bodies overlapping solids or each other, and fluid particles closer

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from .frame_graph import FrameGraphSolver, SimulationError, StepInfo
 from .kernels import density as dk
 from .kernels import eos as ek
 from .kernels import free_surface as fk
@@ -32,10 +33,8 @@ from .kernels import integrate as ik
 from .kernels import shifting as sk
 from .kernels import step as stk
 from .model import Model, State
-from .neighbors import NeighborList, grid_dim_for
 from .pressure_solvers import launch_rows
 from .sampling import sample_fluid_body
-from .solver import SimulationError, StepInfo
 from .spec import SceneSpec
 from .terms import accumulate_accelerations, active_terms
 
@@ -98,8 +97,9 @@ def sound_speed(spec: SceneSpec) -> float:
     return spec.numerics.sound_speed_factor * reference_velocity(spec).value
 
 
-class WcsphSolver:
-    """Advances a :class:`State` by one weakly compressible step. Same interface as :class:`Solver`.
+class WcsphSolver(FrameGraphSolver):
+    """Advances a :class:`State` by one weakly compressible step. Same interface as :class:`Solver`,
+    ``run_frame`` included (the frame as one device graph: :class:`~dropsph_warp.frame_graph.FrameGraphSolver`).
 
     ``state.particle_density`` is the continuity density (a state variable here, initially rho0);
     ``state.particle_pressure`` the Tait pressure of the density at the start of the step.
@@ -112,9 +112,7 @@ class WcsphSolver:
         self.spec = model.spec
         self.device = model.device
         num = self.spec.numerics
-        self.neighbors = NeighborList(
-            self.spec.support_radius, self.spec.dimension, self.device, grid_dim=grid_dim_for(self.spec)
-        )
+        self.neighbors = self._neighbor_list()
         self.terms = [t(model) for t in active_terms(self.spec)]
         self.has_gravity = any(g != 0.0 for g in self.spec.physics.gravity)
         self.shifting = num.shifting > 0.0
@@ -127,6 +125,7 @@ class WcsphSolver:
         wc.has_surface_pressure = 0
         self.wc = wc
         self.launched: list[str] = [] if record_launches else None
+        self._init_frame_graph()
         self._allocate(model.fluid_count)
 
     def initialize_state(self, state: State) -> None:
@@ -183,9 +182,8 @@ class WcsphSolver:
         self.acc_total = wp.zeros(n, dtype=wp.vec3, device=d)
         self.density_rate = wp.zeros(n, dtype=float, device=d)
         self.maxima = wp.zeros(2, dtype=float, device=d)
-        self.counters = wp.zeros(2, dtype=wp.int32, device=d)  # [non-finite, guard hits]
-        self.scalars = wp.zeros(stk.SCALAR_COUNT, dtype=wp.float64, device=d)  # dt, max |u| for the shared kernels
         self.allocated_for = n
+        self._graphs.clear()
 
     def _launch(self, kernel, dim, inputs, outputs=()):
         if self.launched is not None:
@@ -194,6 +192,8 @@ class WcsphSolver:
 
     def time_step_limit(self, max_speed: float, max_acc: float) -> float:
         """dt [s] = min(cfl dx / (c0 + |u|), C_a sqrt(dx/|a|), C_nu dx^2/nu, term limits, dt_max).
+
+        Host twin of kernels/step.py ``compute_time_step`` with :meth:`_limits` (which the step uses).
 
         The acoustic CFL with the same length dx as the ISPH advective one (cfl = 0.25 is 0.17 h'/c0 for
         the smoothing length h' = h/2 = 1.5 dx at support_ratio 3; 0.375 dx/c0 was unstable).
@@ -213,6 +213,25 @@ class WcsphSolver:
         """No lagged scratch arrays: the continuity density lives in the :class:`State`."""
         return {}
 
+    def _limits(self) -> stk.StepLimits:
+        num = self.spec.numerics
+        lim = stk.StepLimits()
+        lim.dt_max = num.dt_max
+        lim.cfl_dx = num.cfl * num.particle_spacing
+        lim.force_number = num.force_number
+        dx = num.particle_spacing
+        lim.dx = dx
+        limits = [math.inf]
+        nu = self.spec.physics.viscosity / self.spec.physics.density
+        if nu > 0.0:
+            limits.append(num.viscous_number * dx * dx / nu)
+        limits.extend(t.dt_limit() for t in self.terms)
+        lim.fixed_limit = min(limits)
+        lim.dt_min = num.dt_min
+        lim.eps = 1e-9 / self.spec.output.fps
+        lim.sound_speed = self.sound_speed
+        return lim
+
     def step(
         self,
         state_in: State,
@@ -225,16 +244,33 @@ class WcsphSolver:
 
         dt: step [s], or None for the adaptive one times ``dt_scale`` (a retry's back-off), never above ``dt_cap``.
         """
-        model = self.model
-        n = model.fluid_count
+        n = self.model.fluid_count
         if n != self.allocated_for:
             self._allocate(n)
+        self._start_host_step(dt, dt_cap, dt_scale)
+        ctx = self._forces(state_in, state_out, self._limits(), check=None)
+        scalars = self.scalars.numpy()
+        flags = self.flags.numpy()
+        if flags[stk.NONFINITE] > 0:
+            raise SimulationError(self._nonfinite_message(state_in))
+        if flags[stk.ERROR] == stk.ERROR_DT_MIN:
+            raise SimulationError(self._dt_min_message(scalars))
+        self._advance(state_in, state_out, ctx)
+        guard_hits = int(self.flags.numpy()[stk.GUARD_HITS])
+        return StepInfo(float(scalars[stk.DT]), 0, 0.0, True, float(scalars[stk.MAX_SPEED]), guard_hits)
+
+    def _forces(self, state_in: State, state_out: State, limits, check):
+        """Neighbours, geometry, free surface, non-pressure accelerations, dt (all on the device)."""
+        model = self.model
+        n = model.fluid_count
         p = model.params
         nb = self.neighbors
         p.neighbor_stride = nb.stride
-        nb.build(state_in.particle_x, n)
+        nb.build(state_in.particle_x, n, check)
         if self.launched is not None:
             self.launched += nb.kernel_names()
+            if check is not None:
+                self.launched.append(nb.check_kernel_name())
         lists = [nb.start, nb.count, nb.index]
         self._launch(
             dk.compute_geometry,
@@ -264,34 +300,22 @@ class WcsphSolver:
         ctx = accumulate_accelerations(
             self._launch, model, state_in, nb, self.acc, self.terms, buffers, self.has_gravity
         )
-
         self.maxima.zero_()
-        self.counters.zero_()
         self._launch(
             stk.compute_step_maxima,
             min(max(n, 1), stk.REDUCE_THREADS),
             [state_in.particle_v, self.acc, n],
-            [self.maxima, self.counters],
+            [self.maxima, self.flags],
         )
-        max_speed, max_acc = (float(v) for v in self.maxima.numpy())
-        if self.counters.numpy()[0] > 0:
-            raise SimulationError(self._nonfinite_message(state_in))
-        if dt is None:
-            dt = dt_scale * self.time_step_limit(max_speed, max_acc)
-            if dt < self.spec.numerics.dt_min:
-                raise SimulationError(
-                    f"time step {dt:.3e} s fell below numerics.dt_min = {self.spec.numerics.dt_min:.3e} s "
-                    f"(max speed {max_speed:.3e} m/s, max acceleration {max_acc:.3e} m/s^2)"
-                )
-            if dt_cap < dt:
-                dt = dt_cap
-            elif dt_cap < 2.0 * dt:
-                dt = 0.5 * dt_cap  # two even steps to the frame instead of a full one and a sliver
+        self._launch(stk.compute_time_step, 1, [self.maxima, limits], [self.scalars, self.flags])
+        return ctx
 
-        scalars = np.zeros(stk.SCALAR_COUNT)
-        scalars[stk.DT] = dt
-        scalars[stk.MAX_SPEED] = max_speed
-        self.scalars.assign(scalars)
+    def _advance(self, state_in: State, state_out: State, ctx) -> None:
+        """Pressure force and continuity, then u, rho and x (dt read from ``self.scalars``)."""
+        n = self.model.fluid_count
+        p = self.model.params
+        nb = self.neighbors
+        lists = [nb.start, nb.count, nb.index]
         surface = ctx.buffers.get("surface_pressure")
         self.wc.has_surface_pressure = 0 if surface is None else 1
         self._launch(
@@ -313,14 +337,22 @@ class WcsphSolver:
         self._launch(
             ek.integrate_wcsph_state,
             n,
-            [state_in.particle_v, self.acc_total, state_in.particle_density, self.density_rate, dt],
+            [state_in.particle_v, self.acc_total, state_in.particle_density, self.density_rate, self.scalars],
             [state_out.particle_v, state_out.particle_density],
         )
         self._launch(
             ik.integrate_positions,
             n,
-            [state_in.particle_x, state_out.particle_v, model.wall_normal, model.wall_depth, *lists, p, self.scalars],
-            [state_out.particle_x, state_out.particle_v, self.counters[1:]],
+            [
+                state_in.particle_x,
+                state_out.particle_v,
+                self.model.wall_normal,
+                self.model.wall_depth,
+                *lists,
+                p,
+                self.scalars,
+            ],
+            [state_out.particle_x, state_out.particle_v, self.flags[stk.GUARD_HITS :]],
         )
         if self.shifting:
             self._launch(
@@ -337,8 +369,21 @@ class WcsphSolver:
                 ],
                 [state_out.particle_x],
             )
-        guard_hits = int(self.counters.numpy()[1])
-        return StepInfo(dt, 0, 0.0, True, max_speed, guard_hits)
+
+    # -- the graph path -------------------------------------------------------------------------
+    def _step_body(self, a: State, b: State, limits) -> None:
+        """One step a -> b and its commit back into a, with no host synchronisation (captured)."""
+        self._launch(stk.set_frame_cap, 1, [], [self.scalars])
+        ctx = self._forces(a, b, limits, check=(self.neighbors_needed, self.flags))
+        self._advance(a, b, ctx)
+        self._commit(a, b)
+        self._launch(stk.finish_step, 1, [limits, 0], [self.scalars, self.flags])
+
+    def _prepare_capture(self, n: int) -> None:
+        """Nothing to allocate: the step keeps no lagged scratch arrays and solves no PPE."""
+
+    def _frame_residual(self, scalars) -> float:
+        return 0.0  # no pressure solve
 
     def _nonfinite_message(self, state: State) -> str:
         n = self.model.fluid_count

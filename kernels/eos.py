@@ -33,6 +33,7 @@ import warp as wp
 
 from .params import SphParams
 from .sph_kernels import cubic_grad, cubic_w, laplacian_factor
+from .step import DT
 
 wp.set_module_options({"enable_backward": False})
 
@@ -143,13 +144,14 @@ def integrate_wcsph_state(
     particle_acc_total: wp.array(dtype=wp.vec3),
     particle_density: wp.array(dtype=float),
     particle_density_rate: wp.array(dtype=float),
-    dt: float,
+    scalars: wp.array(dtype=wp.float64),
     # outputs
     particle_v_out: wp.array(dtype=wp.vec3),
     particle_density_out: wp.array(dtype=float),
 ):
     # Symplectic Euler: the velocity kick first; positions then move with the new velocity.
     i = wp.tid()
+    dt = float(scalars[DT])
     particle_v_out[i] = particle_v[i] + dt * particle_acc_total[i]
     particle_density_out[i] = particle_density[i] + dt * particle_density_rate[i]
 

@@ -54,6 +54,7 @@ class StepLimits:
     fixed_limit: wp.float64  # min(viscous limit, term limits) [s] (inf if none)
     dt_min: wp.float64  # [s]
     eps: wp.float64  # landing tolerance [s] (1e-9 frame durations)
+    sound_speed: wp.float64  # c0 [m/s] of the acoustic CFL cfl dx / (c0 + |u|max) (WCSPH); 0: cfl dx / |u|max
 
 
 @wp.kernel
@@ -99,7 +100,9 @@ def compute_time_step(
     ma = wp.float64(maxima[1])
     zero = wp.float64(0.0)
     lim = limits.dt_max
-    if ms > zero:
+    if limits.sound_speed > zero:
+        lim = wp.min(lim, limits.cfl_dx / (limits.sound_speed + ms))
+    elif ms > zero:
         lim = wp.min(lim, limits.cfl_dx / ms)
     if ma > zero:
         lim = wp.min(lim, limits.force_number * wp.sqrt(limits.dx / ma))

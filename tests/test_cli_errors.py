@@ -146,12 +146,6 @@ CASES = [
         [],
         ["numerics.frame_graph = true", "step_retries = 0", "(it is 4)"],
     ),
-    (
-        "frame_graph_with_wcsph",
-        ("dt_max = 1e-3", 'dt_max = 1e-3\nframe_graph = true\nstep_retries = 0\nscheme = "wcsph"'),
-        [],
-        ["numerics.frame_graph = true", 'scheme = "isph"'],
-    ),
 ]
 
 

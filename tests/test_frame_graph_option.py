@@ -4,6 +4,7 @@ same cache as host-driven steps."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from conftest import load_scene
 
 from dropsph_warp import Simulation, read_frames, run_scene
@@ -11,10 +12,11 @@ from dropsph_warp import Simulation, read_frames, run_scene
 FAST = ["output.frames=3", "numerics.step_retries=0", "numerics.particle_spacing=6e-4"]
 
 
-def test_frame_graph_cache_equals_host_driven_steps(tmp_path):
+@pytest.mark.parametrize("scheme", ["isph", "wcsph"])
+def test_frame_graph_cache_equals_host_driven_steps(tmp_path, scheme):
     caches = {}
     for flag in ("false", "true"):
-        spec = load_scene("droplet_on_plate.toml", *FAST, f"numerics.frame_graph={flag}")
+        spec = load_scene("droplet_on_plate.toml", *FAST, f"numerics.frame_graph={flag}", f'numerics.scheme="{scheme}"')
         result = run_scene(spec, "cpu", progress=False, out=str(tmp_path / f"drop_{flag}.usdc"))
         assert result.frames == 3
         caches[flag] = (result, read_frames(result.usd_path))

@@ -12,6 +12,7 @@ from benchmarks.frontier.cases import hydrostatic
 from benchmarks.frontier.sweep import (
     BASE,
     GRAPH,
+    WCSPH_GRAPH,
     convergence_order,
     pareto_front,
     plan_runs,
@@ -62,7 +63,8 @@ def test_full_plan_sweeps_every_factor():
     assert {"isph-cg-1e-4", "isph-jacobi-1e-4", "isph-cg-1e-3", "isph-cg-1e-5", "isph-h2", "wcsph"} <= configs
     assert {"isph-cfl0.1", "isph-cfl0.5"} <= configs
     levels = {r[2] for r in runs}
-    assert {r[2] for r in runs if r[3] is GRAPH} == levels  # the graph form at every level, like the base
+    for fastest in (GRAPH, WCSPH_GRAPH):  # both schemes' graph forms at every level, like the bases
+        assert {r[2] for r in runs if r[3] is fastest} == levels
 
 
 def test_graph_configuration_runs_the_base_steps_as_one_graph():

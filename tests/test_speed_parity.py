@@ -134,9 +134,13 @@ def test_graph_grows_an_overflowing_neighbor_list():
     np.testing.assert_array_equal(graph.positions(), eager.positions())
 
 
-def test_device_time_step_equals_host_formula():
+@pytest.mark.parametrize("scheme", ["isph", "wcsph"])
+def test_device_time_step_equals_host_formula(scheme):
+    # WCSPH: the acoustic CFL cfl dx / (c0 + |u|) through StepLimits.sound_speed
     laplace = 'physics.surface_tension_model="laplace_pressure"'
-    spec = load_scene("droplet_on_plate.toml", *SMALL, "physics.surface_tension=0.05", laplace)
+    spec = load_scene(
+        "droplet_on_plate.toml", *SMALL, "physics.surface_tension=0.05", laplace, f'numerics.scheme="{scheme}"'
+    )
     sim = Simulation(spec, "cpu")
     solver = sim.solver
     rng = np.random.default_rng(5)

@@ -5,8 +5,9 @@ WCSPH baseline over the validation cases; write JSON, a markdown table and one P
     dropsph bench ...                       (the same, from a source checkout)
 
 Sweep (one factor at a time around the base configuration ISPH, CG, tolerance 1e-4, support ratio
-h/dx = 3, CFL 0.25): the base ISPH, the base WCSPH and the base ISPH advanced as one device graph per advance
-(``isph-cg-1e-4-graph``: its fastest form, no step retries) at every resolution level of a case, then the variants
+h/dx = 3, CFL 0.25): the base ISPH and the base WCSPH, each also advanced as one device graph per advance
+(``isph-cg-1e-4-graph``, ``wcsph-graph``: their fastest form, no step retries), at every resolution level of a
+case, then the variants
 (Jacobi; CG at 1e-3 and 1e-5; support ratio 2; CFL 0.1 and 0.5; WCSPH at support 2 and at CFL 0.1) at the
 middle level.  Runs are ordered so that the levels come first and the variants after them; with
 ``--budget`` a run that would not fit the remaining time (predicted from the coarser level) is skipped and
@@ -15,7 +16,8 @@ recorded as such, and results are written after every run, so a cut-off sweep st
 Analysis: per case the Pareto front of (wall time, error); the convergence order in resolution (least-
 squares slope of log error against log dx, base ISPH and base WCSPH); the fastest configuration meeting the
 case's goal (cases.meets_goal); and the ISPH-vs-WCSPH wall-time ratio at equal error (WCSPH's time at the
-ISPH point's error, log-log interpolated along WCSPH's resolution series; None outside its range).
+ISPH point's error, log-log interpolated along WCSPH's resolution series; None outside its range), host-driven
+ISPH against host-driven WCSPH and graph against graph.
 """
 
 from __future__ import annotations
@@ -35,9 +37,12 @@ from benchmarks.frontier.cases import CASES, REPO, Config, goal, impact_paramete
 
 BASE = Config("isph-cg-1e-4")
 WCSPH = Config("wcsph", scheme="wcsph")
-# the base ISPH in its fastest form: the same steps advanced as one device graph per advance (CUDA graph
-# with the PPE loop in capture_while on a GPU, Warp's API capture on the CPU); WCSPH has no graph path
+# both base schemes in their fastest form: the same steps advanced as one device graph per advance (a CUDA
+# graph with the step loop, and ISPH's PPE loop, in capture_while on a GPU; Warp's API capture on the CPU)
 GRAPH = Config("isph-cg-1e-4-graph", frame_graph=True)
+WCSPH_GRAPH = Config("wcsph-graph", scheme="wcsph", frame_graph=True)
+# the WCSPH series each ISPH form is compared with: host-driven with host-driven, graph with graph
+WCSPH_OF = {False: WCSPH, True: WCSPH_GRAPH}
 VARIANTS = [
     Config("isph-jacobi-1e-4", solver="jacobi"),
     Config("isph-cg-1e-3", tolerance=1.0e-3),
@@ -91,6 +96,7 @@ def plan_runs(mode: str, cases: list[str]) -> list[tuple[str, int, float, Config
             if mode == "smoke":
                 break
             runs.append((case, dim, level, GRAPH))
+            runs.append((case, dim, level, WCSPH_GRAPH))
     if mode == "smoke":
         return [r for r in runs if r[3] is BASE or r[0] == "hydrostatic"]
     for case in cases:
@@ -168,12 +174,13 @@ def convergence_order(rows: list[dict], case: str, config: str) -> float | None:
     return float(slope)
 
 
-def wcsph_time_at_error(rows: list[dict], case: str, error: float) -> float | None:
-    """WCSPH wall time at ``error``, log-log interpolated along its resolution series (None outside it)."""
+def wcsph_time_at_error(rows: list[dict], case: str, error: float, config: str = WCSPH.name) -> float | None:
+    """WCSPH wall time at ``error``, log-log interpolated along the resolution series of ``config`` (None
+    outside it)."""
     pts = sorted(
         (r["error"], r["time_s"])
         for r in rows
-        if r["case"] == case and r["config"] == WCSPH.name and r.get("status") == "ok" and r["error"] > 0
+        if r["case"] == case and r["config"] == config and r.get("status") == "ok" and r["error"] > 0
     )
     if not pts or error <= 0:
         return None
@@ -205,19 +212,28 @@ def analyse(rows: list[dict]) -> dict:
         for r in mine:
             if r["scheme"] != "isph" or r["error"] <= 0:
                 continue
-            tw = wcsph_time_at_error(rows, case, r["error"])
+            wcsph = WCSPH_OF[bool(r.get("frame_graph"))].name
+            tw = wcsph_time_at_error(rows, case, r["error"], wcsph)
             if tw is not None:
                 ratios.append(
-                    {"config": r["config"], "level": r["level"], "error": r["error"], "ratio": tw / r["time_s"]}
+                    {
+                        "config": r["config"],
+                        "wcsph_config": wcsph,
+                        "level": r["level"],
+                        "error": r["error"],
+                        "ratio": tw / r["time_s"],
+                    }
                 )
         same_level = []
         for r in mine:
             if r["config"] in (BASE.name, GRAPH.name):
-                w = [x for x in mine if x["config"] == WCSPH.name and x["level"] == r["level"]]
+                wcsph = WCSPH_OF[r["config"] == GRAPH.name].name
+                w = [x for x in mine if x["config"] == wcsph and x["level"] == r["level"]]
                 if w:
                     same_level.append(
                         {
                             "config": r["config"],
+                            "wcsph_config": wcsph,
                             "level": r["level"],
                             "isph_error": r["error"],
                             "wcsph_error": w[0]["error"],

@@ -1,0 +1,232 @@
+"""Running whole frames on the device: one graph per frame (the step loop in ``wp.capture_while``), one per
+step where the driver has no conditional graph nodes, or host-driven steps as the last resort.
+
+:class:`FrameGraphSolver` is the part the ISPH (:class:`~dropsph_warp.solver.Solver`) and the weakly
+compressible (:class:`~dropsph_warp.wcsph_solver.WcsphSolver`) steps share: the graphs, the clock and the
+error flags on the device (``kernels/step.py``), the neighbour grid a CUDA frame loop can capture.  A solver
+provides ``_step_body(a, b, limits)`` (one step a -> b and its commit back into a, no host synchronisation),
+``_limits()``, ``_prepare_capture(n)`` (what must exist before a capture: a conditional body cannot allocate),
+``_frame_residual(scalars)``, ``_nonfinite_message(state)`` and the host-driven ``step``.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .kernels import step as stk
+from .model import State
+from .neighbors import NeighborList, grid_dim_for
+
+
+class SimulationError(RuntimeError):
+    """The simulation cannot continue (non-finite values, time step collapse)."""
+
+
+@dataclass
+class StepInfo:
+    """What one step did: dt [s], PPE iterations and relative residual, wall-guard activations."""
+
+    dt: float
+    ppe_iterations: int
+    ppe_residual: float
+    ppe_converged: bool
+    max_speed: float
+    guard_hits: int
+
+
+class FrameGraphSolver:
+    """The device clock and frame graphs of a solver (see the module docstring for what a solver provides)."""
+
+    def _init_frame_graph(self) -> None:
+        d = self.device
+        self.scalars = wp.zeros(stk.SCALAR_COUNT, dtype=wp.float64, device=d)
+        self.flags = wp.zeros(stk.FLAG_COUNT, dtype=wp.int32, device=d)
+        self.neighbors_needed = wp.zeros(1, dtype=wp.int32, device=d)
+        self._host_scalars = np.zeros(stk.SCALAR_COUNT, dtype=np.float64)
+        self._graphs: dict = {}
+        self.graph_mode: str | None = None  # run_frame's: "loop" (capture_while), "step" or "eager" (fallbacks)
+
+    def set_cell_grid(self, on: bool) -> None:
+        """Bin the neighbour search with :class:`~dropsph_warp.cell_grid.CellGrid` (True) or ``wp.HashGrid``
+        (False): the same rows in the same order, so the same results; the cell grid is built by launches
+        alone, which a CUDA frame loop needs (drops captured graphs)."""
+        nb = self.neighbors
+        if nb.cell_grid == on:
+            return
+        new = self._neighbor_list(sliced=nb.sliced, cell_grid=on)
+        new.reserve(self.model.particle_count, nb.index.shape[0])
+        self.neighbors = new
+        self._graphs.clear()
+
+    def _neighbor_list(self, **layout) -> NeighborList:
+        return NeighborList(
+            self.spec.support_radius, self.spec.dimension, self.device, grid_dim=grid_dim_for(self.spec), **layout
+        )
+
+    def graph_supported(self) -> str | None:
+        """None if :meth:`run_frame` can run this scene, else why not (CUDA graphs on the GPU; Warp's API
+        capture replays the same launches on the CPU device)."""
+        return None
+
+    def _commit(self, a: State, b: State) -> None:
+        """Graph mode: copy the step's result b back into a unless the step failed (``flags``)."""
+        n = self.model.fluid_count
+        # x holds the boundary particles too, but only the fluid part moves
+        self._launch(stk.commit_vec3, n, [b.particle_x, self.flags], [a.particle_x])
+        self._launch(stk.commit_vec3, n, [b.particle_v, self.flags], [a.particle_v])
+        self._launch(stk.commit_float, n, [b.particle_density, self.flags], [a.particle_density])
+        self._launch(stk.commit_float, n, [b.particle_pressure, self.flags], [a.particle_pressure])
+        self._launch(stk.commit_int, n, [b.particle_free_surface, self.flags], [a.particle_free_surface])
+
+    def _start_host_step(self, dt: float | None, dt_cap: float, dt_scale: float) -> None:
+        """Host-driven step: the requested dt, cap and back-off into ``scalars``, flags cleared."""
+        hs = self._host_scalars
+        hs[:] = 0.0
+        hs[stk.DT_REQUEST] = 0.0 if dt is None else dt
+        hs[stk.DT_CAP] = dt_cap
+        hs[stk.DT_SCALE] = dt_scale
+        self.scalars.assign(hs)
+        self.flags.zero_()
+
+    def _graph(self, a: State, b: State, loop: bool):
+        key = (id(a), id(b), self.model.fluid_count, self.neighbors.index.shape[0], loop)
+        graph = self._graphs.get(key)
+        if graph is None:
+            n = self.model.fluid_count
+            nb = self.neighbors
+            nb.reserve(self.model.particle_count, max(nb.index.shape[0], int(nb.total * 1.15) + 1024))
+            nb.reserve_rows(n)
+            self._prepare_capture(n)
+            key = (id(a), id(b), n, nb.index.shape[0], loop)
+            limits = self._limits()
+            running = self.flags[stk.RUNNING : stk.RUNNING + 1]
+            with wp.ScopedCapture(device=self.device, force_module_load=False) as capture:
+                if loop:
+                    wp.capture_while(running, lambda: self._step_body(a, b, limits))
+                else:
+                    self._step_body(a, b, limits)
+            graph = capture.graph
+            self._graphs[key] = graph
+        return graph
+
+    def _set_clock(self, time: float, target: float) -> None:
+        hs = self._host_scalars
+        hs[:] = 0.0
+        hs[stk.TIME] = time
+        hs[stk.TARGET] = target
+        hs[stk.DT_CAP] = math.inf
+        hs[stk.DT_SCALE] = 1.0
+        self.scalars.assign(hs)
+        flags = np.zeros(stk.FLAG_COUNT, dtype=np.int32)
+        flags[stk.RUNNING] = 1
+        self.flags.assign(flags)
+
+    def run_frame(self, a: State, b: State, time: float, target: float) -> tuple[StepInfo, int]:
+        """Steps from ``time`` to ``target`` [s] on the device, state in ``a`` (``b`` is scratch).
+
+        Needs a prior :meth:`step` (it allocates the terms' buffers and compiles the kernels).
+        Returns (the frame's StepInfo: last dt, summed PPE iterations and guard hits, max speed; steps).
+        One CUDA graph launch and one host synchronisation per frame (one per step where the driver
+        has no conditional graph nodes).
+        """
+        why = self.graph_supported()
+        if why is not None:
+            raise RuntimeError(why)
+        if self.graph_mode is None:
+            self.graph_mode = "loop" if wp.is_conditional_graph_supported() else "step"
+            if self.graph_mode == "loop" and wp.get_device(self.device).is_cuda:
+                # wp.HashGrid.build copies from pageable host memory: not allowed in a conditional body
+                self.set_cell_grid(True)
+        while self.graph_mode != "eager":
+            try:
+                graph = self._graph(a, b, self.graph_mode == "loop")
+                break
+            except Exception as exc:  # noqa: BLE001  a driver or Warp that cannot capture this: a simpler graph
+                fallback = "step" if self.graph_mode == "loop" else "eager"
+                warnings.warn(f"{self.graph_mode} graph capture failed ({exc}); using {fallback} mode", stacklevel=2)
+                self.graph_mode = fallback
+                self.set_cell_grid(False)
+        if self.graph_mode == "eager":
+            return self._run_frame_eager(a, b, time, target)
+        loop = self.graph_mode == "loop"
+        self._set_clock(time, target)
+        steps = iterations = guard = unconverged = 0
+        max_speed = 0.0
+        while True:
+            try:
+                wp.capture_launch(graph)
+            except RuntimeError as exc:
+                # CUDA instantiates a graph at its first launch, before anything runs: the H100 (Warp 1.19,
+                # CUDA 13.4) captured the frame loop but refused to instantiate it ("invalid argument").
+                # Nothing has moved yet, so a simpler graph can take the frame over.
+                if steps > 0:
+                    raise
+                fallback = "step" if loop else "eager"
+                warnings.warn(f"{self.graph_mode} graph launch failed ({exc}); using {fallback} mode", stacklevel=2)
+                self.graph_mode = fallback
+                self.set_cell_grid(False)
+                self._graphs.clear()
+                return self.run_frame(a, b, time, target)
+            scalars = self.scalars.numpy()
+            flags = self.flags.numpy()
+            steps += int(flags[stk.STEPS])
+            iterations += int(flags[stk.PPE_ITERATIONS])
+            guard += int(flags[stk.GUARD_HITS])
+            max_speed = max(max_speed, float(scalars[stk.MAX_SPEED_SEEN]))
+            unconverged += int(flags[stk.PPE_UNCONVERGED])
+            error = int(flags[stk.ERROR])
+            if error == stk.ERROR_NEIGHBORS:
+                # grow the list (a step that did not fit left the state untouched) and carry on
+                needed = int(self.neighbors_needed.numpy()[0])
+                self.neighbors.reserve(self.model.particle_count, int(needed * 1.25) + 16)
+                self._set_clock(float(scalars[stk.TIME]), target)
+                graph = self._graph(a, b, loop)
+                continue
+            if error == stk.ERROR_NONFINITE:
+                raise SimulationError(self._nonfinite_message(a))
+            if error == stk.ERROR_DT_MIN:
+                raise SimulationError(self._dt_min_message(scalars))
+            if loop or flags[stk.RUNNING] == 0:
+                break
+            self._set_clock(float(scalars[stk.TIME]), target)
+        residual = self._frame_residual(scalars)
+        info = StepInfo(float(scalars[stk.DT]), iterations, residual, unconverged == 0, max_speed, guard)
+        return info, steps
+
+    def _run_frame_eager(self, a: State, b: State, time: float, target: float) -> tuple[StepInfo, int]:
+        """run_frame's last resort: host-driven steps, each copied back into ``a``."""
+        eps = 1e-9 / self.spec.output.fps
+        steps = iterations = guard = 0
+        info = None
+        while target - time > eps:
+            info = self.step(a, b, None, target - time)
+            for name in ("particle_x", "particle_v", "particle_density", "particle_pressure", "particle_free_surface"):
+                wp.copy(getattr(a, name), getattr(b, name))
+            time += info.dt
+            steps += 1
+            iterations += info.ppe_iterations
+            guard += info.guard_hits
+        if info is None:
+            return StepInfo(0.0, 0, 0.0, True, 0.0, 0), 0
+        return StepInfo(info.dt, iterations, info.ppe_residual, info.ppe_converged, info.max_speed, guard), steps
+
+    def launch_steps(self, a: State, b: State, count: int) -> None:
+        """Replay ``count`` single-step graphs (adaptive dt, no frame landing) without synchronising:
+        the benchmark's timed loop."""
+        graph = self._graph(a, b, loop=False)
+        self._set_clock(0.0, math.inf)
+        for _ in range(count):
+            wp.capture_launch(graph)
+
+    def _dt_min_message(self, scalars) -> str:
+        dt = float(scalars[stk.DT])
+        return (
+            f"time step {dt:.3e} s fell below numerics.dt_min = {self.spec.numerics.dt_min:.3e} s "
+            f"(max speed {float(scalars[stk.MAX_SPEED]):.3e} m/s, "
+            f"max acceleration {float(scalars[stk.MAX_ACC]):.3e} m/s^2)"
+        )
