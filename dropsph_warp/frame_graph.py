@@ -6,7 +6,12 @@ compressible (:class:`~dropsph_warp.wcsph_solver.WcsphSolver`) steps share: the 
 error flags on the device (``kernels/step.py``), the neighbour grid a CUDA frame loop can capture.  A solver
 provides ``_step_body(a, b, limits)`` (one step a -> b and its commit back into a, no host synchronisation),
 ``_limits()``, ``_prepare_capture(n)`` (what must exist before a capture: a conditional body cannot allocate),
-``_frame_residual(scalars)``, ``_nonfinite_message(state)`` and the host-driven ``step``.
+``_frame_residual(scalars)``, ``_ppe_check()``, ``_nonfinite_message(state)`` and the host-driven ``step``.
+
+The step guard (:class:`~dropsph_warp.guards.StepGuard`, ``numerics.step_retries``) runs inside the graph too:
+``guard_decide`` (kernels/guards.py) takes the host guard's decisions on the device, a rejected attempt is not
+committed and the loop redoes the step from the same state at the backed-off dt, so a guarded frame graph takes
+the same steps as guarded host-driven stepping.
 """
 
 from __future__ import annotations
@@ -18,6 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from .guards import BACKOFF, MAX_STEP_DISPLACEMENT, RECOVERY, nonfinite_message
+from .kernels import guards as gk
 from .kernels import step as stk
 from .model import State
 from .neighbors import NeighborList, grid_dim_for
@@ -50,6 +57,9 @@ class FrameGraphSolver:
         self._host_scalars = np.zeros(stk.SCALAR_COUNT, dtype=np.float64)
         self._graphs: dict = {}
         self.graph_mode: str | None = None  # run_frame's: "loop" (capture_while), "step" or "eager" (fallbacks)
+        self._guard_params = None  # gk.GuardParams of the graph being captured, None without a guard
+        self._guard_speed = wp.zeros(1, dtype=float, device=d)
+        self._guard_nonfinite = wp.zeros(1, dtype=wp.int32, device=d)
 
     def set_cell_grid(self, on: bool) -> None:
         """Bin the neighbour search with :class:`~dropsph_warp.cell_grid.CellGrid` (True) or ``wp.HashGrid``
@@ -73,15 +83,40 @@ class FrameGraphSolver:
         capture replays the same launches on the CPU device)."""
         return None
 
-    def _commit(self, a: State, b: State) -> None:
-        """Graph mode: copy the step's result b back into a unless the step failed (``flags``)."""
+    def _check_and_commit(self, a: State, b: State) -> None:
+        """Graph mode: the step guard's check of b (if the frame has one), then b copied back into a unless
+        the step failed or was rejected (``flags``)."""
         n = self.model.fluid_count
+        gp = self._guard_params
+        if gp is not None:
+            self._guard_speed.zero_()
+            self._guard_nonfinite.zero_()
+            self._launch(
+                gk.compute_state_check,
+                n,
+                [b.particle_x, b.particle_v, b.particle_density, b.particle_pressure],
+                [self._guard_speed, self._guard_nonfinite],
+            )
+            residual, _ = self._ppe_check()
+            inputs = [self._guard_speed, self._guard_nonfinite, self.scalars if residual is None else residual, gp]
+            self._launch(gk.guard_decide, 1, inputs, [self.scalars, self.flags])
         # x holds the boundary particles too, but only the fluid part moves
         self._launch(stk.commit_vec3, n, [b.particle_x, self.flags], [a.particle_x])
         self._launch(stk.commit_vec3, n, [b.particle_v, self.flags], [a.particle_v])
         self._launch(stk.commit_float, n, [b.particle_density, self.flags], [a.particle_density])
         self._launch(stk.commit_float, n, [b.particle_pressure, self.flags], [a.particle_pressure])
         self._launch(stk.commit_int, n, [b.particle_free_surface, self.flags], [a.particle_free_surface])
+
+    def _make_guard_params(self, guard) -> gk.GuardParams:
+        gp = gk.GuardParams()
+        gp.retries = guard.retries
+        gp.backoff = BACKOFF
+        gp.recovery = RECOVERY
+        gp.max_displacement = MAX_STEP_DISPLACEMENT * self.spec.numerics.particle_spacing
+        residual, tolerance = self._ppe_check()
+        gp.tolerance = tolerance
+        gp.has_residual = int(residual is not None)
+        return gp
 
     def _start_host_step(self, dt: float | None, dt_cap: float, dt_scale: float) -> None:
         """Host-driven step: the requested dt, cap and back-off into ``scalars``, flags cleared."""
@@ -93,8 +128,8 @@ class FrameGraphSolver:
         self.scalars.assign(hs)
         self.flags.zero_()
 
-    def _graph(self, a: State, b: State, loop: bool):
-        key = (id(a), id(b), self.model.fluid_count, self.neighbors.index.shape[0], loop)
+    def _graph(self, a: State, b: State, loop: bool, guard=None):
+        key = (id(a), id(b), self.model.fluid_count, self.neighbors.index.shape[0], loop, guard is not None)
         graph = self._graphs.get(key)
         if graph is None:
             n = self.model.fluid_count
@@ -102,35 +137,45 @@ class FrameGraphSolver:
             nb.reserve(self.model.particle_count, max(nb.index.shape[0], int(nb.total * 1.15) + 1024))
             nb.reserve_rows(n)
             self._prepare_capture(n)
-            key = (id(a), id(b), n, nb.index.shape[0], loop)
+            key = (id(a), id(b), n, nb.index.shape[0], loop, guard is not None)
             limits = self._limits()
             running = self.flags[stk.RUNNING : stk.RUNNING + 1]
-            with wp.ScopedCapture(device=self.device, force_module_load=False) as capture:
-                if loop:
-                    wp.capture_while(running, lambda: self._step_body(a, b, limits))
-                else:
-                    self._step_body(a, b, limits)
+            self._guard_params = None if guard is None else self._make_guard_params(guard)
+            try:
+                with wp.ScopedCapture(device=self.device, force_module_load=False) as capture:
+                    if loop:
+                        wp.capture_while(running, lambda: self._step_body(a, b, limits))
+                    else:
+                        self._step_body(a, b, limits)
+            finally:
+                self._guard_params = None
             graph = capture.graph
             self._graphs[key] = graph
         return graph
 
-    def _set_clock(self, time: float, target: float) -> None:
+    def _set_clock(self, time: float, target: float, dt_scale: float = 1.0, attempt: int = 0) -> None:
+        """The device clock for a launch: time and target [s], the guard's dt scale and the attempt of the
+        step in progress (carried between the launches of the per-step graphs)."""
         hs = self._host_scalars
         hs[:] = 0.0
         hs[stk.TIME] = time
         hs[stk.TARGET] = target
         hs[stk.DT_CAP] = math.inf
-        hs[stk.DT_SCALE] = 1.0
+        hs[stk.DT_SCALE] = dt_scale
         self.scalars.assign(hs)
         flags = np.zeros(stk.FLAG_COUNT, dtype=np.int32)
         flags[stk.RUNNING] = 1
+        flags[stk.ATTEMPT] = attempt
         self.flags.assign(flags)
 
-    def run_frame(self, a: State, b: State, time: float, target: float) -> tuple[StepInfo, int]:
+    def run_frame(self, a: State, b: State, time: float, target: float, guard=None) -> tuple[StepInfo, int] | None:
         """Steps from ``time`` to ``target`` [s] on the device, state in ``a`` (``b`` is scratch).
 
+        guard: the :class:`~dropsph_warp.guards.StepGuard` whose policy the graph applies (its dt scale is
+        read at the start and written back, its counters grow), or None (no step is ever rejected).
         Needs a prior :meth:`step` (it allocates the terms' buffers and compiles the kernels).
-        Returns (the frame's StepInfo: last dt, summed PPE iterations and guard hits, max speed; steps).
+        Returns (the frame's StepInfo: last dt, summed PPE iterations and guard hits, max speed; steps), or
+        None where no graph can be made and a guard is given: the caller then steps on the host.
         One CUDA graph launch and one host synchronisation per frame (one per step where the driver
         has no conditional graph nodes).
         """
@@ -144,7 +189,7 @@ class FrameGraphSolver:
                 self.set_cell_grid(True)
         while self.graph_mode != "eager":
             try:
-                graph = self._graph(a, b, self.graph_mode == "loop")
+                graph = self._graph(a, b, self.graph_mode == "loop", guard)
                 break
             except Exception as exc:  # noqa: BLE001  a driver or Warp that cannot capture this: a simpler graph
                 fallback = "step" if self.graph_mode == "loop" else "eager"
@@ -152,10 +197,10 @@ class FrameGraphSolver:
                 self.graph_mode = fallback
                 self.set_cell_grid(False)
         if self.graph_mode == "eager":
-            return self._run_frame_eager(a, b, time, target)
+            return None if guard is not None else self._run_frame_eager(a, b, time, target)
         loop = self.graph_mode == "loop"
-        self._set_clock(time, target)
-        steps = iterations = guard = unconverged = 0
+        self._set_clock(time, target, 1.0 if guard is None else guard.scale)
+        steps = iterations = hits = unconverged = 0
         max_speed = 0.0
         while True:
             try:
@@ -171,31 +216,38 @@ class FrameGraphSolver:
                 self.graph_mode = fallback
                 self.set_cell_grid(False)
                 self._graphs.clear()
-                return self.run_frame(a, b, time, target)
+                return self.run_frame(a, b, time, target, guard)
             scalars = self.scalars.numpy()
             flags = self.flags.numpy()
             steps += int(flags[stk.STEPS])
             iterations += int(flags[stk.PPE_ITERATIONS])
-            guard += int(flags[stk.GUARD_HITS])
+            hits += int(flags[stk.GUARD_HITS])
             max_speed = max(max_speed, float(scalars[stk.MAX_SPEED_SEEN]))
             unconverged += int(flags[stk.PPE_UNCONVERGED])
+            if guard is not None:
+                _absorb_guard_flags(guard, scalars, flags)
             error = int(flags[stk.ERROR])
             if error == stk.ERROR_NEIGHBORS:
                 # grow the list (a step that did not fit left the state untouched) and carry on
                 needed = int(self.neighbors_needed.numpy()[0])
                 self.neighbors.reserve(self.model.particle_count, int(needed * 1.25) + 16)
-                self._set_clock(float(scalars[stk.TIME]), target)
-                graph = self._graph(a, b, loop)
+                self._set_clock(float(scalars[stk.TIME]), target, float(scalars[stk.DT_SCALE]), int(flags[stk.ATTEMPT]))
+                graph = self._graph(a, b, loop, guard)
                 continue
             if error == stk.ERROR_NONFINITE:
                 raise SimulationError(self._nonfinite_message(a))
+            if error == stk.ERROR_NONFINITE_OUTPUT:
+                raise SimulationError(
+                    f"{nonfinite_message(b, self.model)} (also after {guard.retries} retries down to "
+                    f"dt = {float(scalars[stk.DT]):.3e} s)"
+                )
             if error == stk.ERROR_DT_MIN:
                 raise SimulationError(self._dt_min_message(scalars))
             if loop or flags[stk.RUNNING] == 0:
                 break
-            self._set_clock(float(scalars[stk.TIME]), target)
+            self._set_clock(float(scalars[stk.TIME]), target, float(scalars[stk.DT_SCALE]), int(flags[stk.ATTEMPT]))
         residual = self._frame_residual(scalars)
-        info = StepInfo(float(scalars[stk.DT]), iterations, residual, unconverged == 0, max_speed, guard)
+        info = StepInfo(float(scalars[stk.DT]), iterations, residual, unconverged == 0, max_speed, hits)
         return info, steps
 
     def _run_frame_eager(self, a: State, b: State, time: float, target: float) -> tuple[StepInfo, int]:
@@ -230,3 +282,14 @@ class FrameGraphSolver:
             f"(max speed {float(scalars[stk.MAX_SPEED]):.3e} m/s, "
             f"max acceleration {float(scalars[stk.MAX_ACC]):.3e} m/s^2)"
         )
+
+
+def _absorb_guard_flags(guard, scalars, flags) -> None:
+    """The device guard's dt scale and the counts of one graph launch into the host :class:`StepGuard`."""
+    guard.scale = float(scalars[stk.DT_SCALE])
+    c = guard.counters
+    c.rejected["ppe_not_converged"] += int(flags[stk.REJECTED_PPE])
+    c.rejected["non_finite"] += int(flags[stk.REJECTED_NONFINITE])
+    c.rejected["velocity_jump"] += int(flags[stk.REJECTED_JUMP])
+    c.accepted_failing["ppe_not_converged"] += int(flags[stk.ACCEPTED_PPE])
+    c.accepted_failing["velocity_jump"] += int(flags[stk.ACCEPTED_JUMP])

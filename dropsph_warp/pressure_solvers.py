@@ -86,6 +86,12 @@ class _CapturedSolve:
             for name, (size, dtype) in self.CONTROL.items():
                 setattr(self, name, wp.zeros(size, dtype=dtype, device=self.device))
 
+    @property
+    def final_residual(self) -> wp.array:
+        """Device array [1] (float64): the relative residual the last captured solve stopped at (after
+        :meth:`prepare_capture`); converged means ``<= tolerance``, as the host solve's ``SolveResult``."""
+        return self._rel
+
 
 class _Workspace:
     def __init__(self, device: str):

@@ -249,7 +249,7 @@ _NUMERICS = {
     "curvature_weight": _Field(_Num("a number in [0, 10] (weight of Akinci's curvature term)", ge=0.0, le=10.0)),
     "zero_virial_cohesion": _Field(_Bool("a boolean (Akinci cohesion with the repulsive core that zeroes its virial)")),
     "step_retries": _Field(_Num("a whole number in [0, 20] (0: no step guard)", ge=0, le=20, integer=True)),
-    "frame_graph": _Field(_Bool("a boolean (advance each frame as one device graph; needs step_retries = 0)")),
+    "frame_graph": _Field(_Bool("a boolean (advance each frame as one device graph)")),
     "initial_overlap": _Field(_Str("one of", choices=("error", "remove"))),
     "reorder_particles": _Field(_Bool("a boolean (sort the fluid particles into cell order after every frame)")),
     "scheme": _Field(_Str("one of", choices=("isph", "wcsph"))),
@@ -818,7 +818,6 @@ class _Parser:
         self._check_fluids(domain, numerics, fluids, solids)
         self._check_akinci_weight(physics, numerics)
         self._check_wetting_model(physics)
-        self._check_frame_graph(numerics)
 
         spec = SceneSpec(
             name=scene["name"],
@@ -849,17 +848,6 @@ class _Parser:
                 'needs physics.surface_tension_model = "laplace_pressure": the wall images act on the curvature '
                 "that becomes the free-surface pressure",
                 related=self.keys("physics.surface_tension_model"),
-            )
-
-    def _check_frame_graph(self, numerics: NumericsSpec) -> None:
-        if not numerics.frame_graph:
-            return
-        if numerics.step_retries > 0:
-            self.fail(
-                ("numerics", "frame_graph"),
-                f"needs numerics.step_retries = 0 (it is {numerics.step_retries}): a frame graph runs every step on "
-                "the device and cannot go back to retry a rejected one",
-                related=self.keys("numerics.step_retries"),
             )
 
     def _check_akinci_weight(self, physics: PhysicsSpec, numerics: NumericsSpec) -> None:

@@ -51,9 +51,10 @@ class Simulation:
         row_kernels: bool | None = None,
         sliced_neighbors: bool | None = None,
     ):
-        """graph: advance frames as one CUDA graph each (:meth:`Solver.run_frame`; needs
-        ``numerics.step_retries = 0``; None: the scene's ``numerics.frame_graph``): ``advance``'s callback is
-        then called once per frame with the frame's StepInfo, and ``step()`` stays the host-driven step.
+        """graph: advance frames as one device graph each
+        (:meth:`~dropsph_warp.frame_graph.FrameGraphSolver.run_frame`, the step guard applied on the device;
+        None: the scene's ``numerics.frame_graph``): ``advance``'s callback is then called once per frame with
+        the frame's StepInfo, and ``step()`` stays the host-driven step.
         fixed_ppe_iterations, row_kernels, sliced_neighbors: see :class:`~dropsph_warp.solver.Solver`
         (ISPH only; None picks the fastest form for the device)."""
         wp.init()
@@ -72,9 +73,7 @@ class Simulation:
             **({} if sliced_neighbors is None else {"sliced_neighbors": sliced_neighbors}),
         )
         if graph:
-            why = getattr(self.solver, "graph_supported", lambda: "the WCSPH scheme has no graph path")()
-            if why is None and self.guard is not None:
-                why = "a frame graph cannot retry a step: set numerics.step_retries = 0"
+            why = self.solver.graph_supported()
             if why is not None:
                 raise ValueError(f"graph=True: {why}")
         self.graph = graph
@@ -177,11 +176,15 @@ class Simulation:
         return taken
 
     def _advance_graph(self, target: float, callback) -> int:
-        """The whole way to ``target`` on the device (state stays in ``self._state``)."""
+        """The whole way to ``target`` on the device (state stays in ``self._state``), the step guard applied
+        there; 0 where no graph can be made with the guard (``advance`` then steps on the host)."""
         try:
-            info, taken = self.solver.run_frame(self._state, self._next, self.time, target)
+            done = self.solver.run_frame(self._state, self._next, self.time, target, self.guard)
         except SimulationError as exc:
             raise SimulationError(f"after step {self.steps} at t = {self.time:.6g} s: {exc}") from None
+        if done is None:
+            return 0
+        info, taken = done
         self.time = target
         self.steps += taken
         self.last_step = info

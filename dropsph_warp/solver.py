@@ -213,7 +213,7 @@ class Solver(FrameGraphSolver):
             raise SimulationError(self._dt_min_message(scalars))
         self._ensure_coefficients()
         result = self._projection(state_in, state_out, ctx, captured=False)
-        guard_hits = int(self.flags.numpy()[stk.GUARD_HITS])
+        guard_hits = int(self.flags.numpy()[stk.STEP_GUARD_HITS])
         return StepInfo(
             float(scalars[stk.DT]),
             result.iterations,
@@ -330,7 +330,7 @@ class Solver(FrameGraphSolver):
                 n,
                 [state_in.particle_x, state_out.particle_v, model.wall_normal, model.wall_depth, *lists, p]
                 + [self.scalars],
-                [state_out.particle_x, state_out.particle_v, self.flags[stk.GUARD_HITS :]],
+                [state_out.particle_x, state_out.particle_v, self.flags[stk.STEP_GUARD_HITS :]],
             )
         else:
             self._launch(
@@ -379,6 +379,13 @@ class Solver(FrameGraphSolver):
     def _frame_residual(self, scalars) -> float:
         return math.nan if self.fixed_ppe_iterations is not None else float(scalars[stk.PPE_RESIDUAL])
 
+    def _ppe_check(self):
+        """(device array of this step's final PPE residual, tolerance) for the step guard; (None, 0) for the
+        fixed-sweep Jacobi, whose solve always counts as converged."""
+        if self.fixed_ppe_iterations is not None:
+            return None, 0.0
+        return self.pressure_solver.final_residual, float(self.pressure_solver.tolerance)
+
     def _step_body(self, a: State, b: State, limits) -> None:
         """One step a -> b and its commit back into a, with no host synchronisation (captured)."""
         n = self.model.fluid_count
@@ -386,7 +393,7 @@ class Solver(FrameGraphSolver):
         self._launch(stk.set_frame_cap, 1, [], [self.scalars])
         ctx = self._forces(a, b, limits, check=(self.neighbors_needed, self.flags))
         result = self._projection(a, b, ctx, captured=True)
-        self._commit(a, b)
+        self._check_and_commit(a, b)
         self._launch(stk.restore_vec3, n, [self.grad_p_saved, self.flags], [self.grad_p])
         self._launch(stk.finish_step, 1, [limits, result.iterations], [self.scalars, self.flags])
 

@@ -111,7 +111,7 @@ class NumericsSpec:
     frame_graph: advance each output frame as one device graph
     (:meth:`dropsph_warp.frame_graph.FrameGraphSolver.run_frame`: a CUDA graph on a GPU, no host round trip
     between steps; Warp's API capture on the CPU) in ``dropsph run`` and :func:`~dropsph_warp.runner.run_scene`,
-    with either scheme; needs ``step_retries = 0`` (a graph cannot retry a step).  Results equal the
+    with either scheme and with the step guard (its retries decided on the device).  Results equal the
     host-driven steps bit for bit.
     step_retries: how often a rejected step (unconverged PPE, non-finite output, velocity jump) is retried
     from its input at half the dt (0 switches the step guard off; see :mod:`dropsph_warp.guards`).

@@ -256,7 +256,7 @@ class WcsphSolver(FrameGraphSolver):
         if flags[stk.ERROR] == stk.ERROR_DT_MIN:
             raise SimulationError(self._dt_min_message(scalars))
         self._advance(state_in, state_out, ctx)
-        guard_hits = int(self.flags.numpy()[stk.GUARD_HITS])
+        guard_hits = int(self.flags.numpy()[stk.STEP_GUARD_HITS])
         return StepInfo(float(scalars[stk.DT]), 0, 0.0, True, float(scalars[stk.MAX_SPEED]), guard_hits)
 
     def _forces(self, state_in: State, state_out: State, limits, check):
@@ -352,7 +352,7 @@ class WcsphSolver(FrameGraphSolver):
                 p,
                 self.scalars,
             ],
-            [state_out.particle_x, state_out.particle_v, self.flags[stk.GUARD_HITS :]],
+            [state_out.particle_x, state_out.particle_v, self.flags[stk.STEP_GUARD_HITS :]],
         )
         if self.shifting:
             self._launch(
@@ -376,7 +376,7 @@ class WcsphSolver(FrameGraphSolver):
         self._launch(stk.set_frame_cap, 1, [], [self.scalars])
         ctx = self._forces(a, b, limits, check=(self.neighbors_needed, self.flags))
         self._advance(a, b, ctx)
-        self._commit(a, b)
+        self._check_and_commit(a, b)
         self._launch(stk.finish_step, 1, [limits, 0], [self.scalars, self.flags])
 
     def _prepare_capture(self, n: int) -> None:
@@ -384,6 +384,9 @@ class WcsphSolver(FrameGraphSolver):
 
     def _frame_residual(self, scalars) -> float:
         return 0.0  # no pressure solve
+
+    def _ppe_check(self):
+        return None, 0.0  # no pressure solve: the guard checks the output state only
 
     def _nonfinite_message(self, state: State) -> str:
         n = self.model.fluid_count

@@ -6,7 +6,7 @@ step.  The adaptive step is computed here with the same float64 operations, in t
 host formula it replaced (``Solver.time_step_limit``): the results are bit-for-bit those of the host path.
 
 ``flags`` (int32): [non-finite count, wall-guard hits, error code, loop condition, steps, PPE iterations,
-unconverged PPE solves].
+unconverged PPE solves, then the step guard's retry flag, attempt and counters].
 """
 
 import warp as wp
@@ -35,11 +35,24 @@ RUNNING = wp.constant(3)  # loop condition of the frame graph
 STEPS = wp.constant(4)
 PPE_ITERATIONS = wp.constant(5)
 PPE_UNCONVERGED = wp.constant(6)  # steps whose PPE stopped above its tolerance
-FLAG_COUNT = 7
+# the step guard in a frame graph (kernels/guards.py guard_decide; dropsph_warp/guards.py is the policy)
+RETRY = wp.constant(7)  # 1: this attempt was rejected, the step is redone from the same input at a smaller dt
+ATTEMPT = wp.constant(8)  # rejected attempts of the current step so far
+REJECTED_PPE = wp.constant(9)  # rejections per reason over the frame ...
+REJECTED_NONFINITE = wp.constant(10)
+REJECTED_JUMP = wp.constant(11)
+ACCEPTED_PPE = wp.constant(12)  # ... and steps accepted failing once the retries were used up
+ACCEPTED_JUMP = wp.constant(13)
+# this step's share, added to the totals above when the step is committed (a rejected attempt's is dropped)
+STEP_GUARD_HITS = wp.constant(14)  # wall-guard hits (the host-driven step reads its own here)
+STEP_PPE = wp.constant(15)  # PPE iterations of a converging captured solve
+STEP_UNCONVERGED = wp.constant(16)  # 1 if that solve stopped above its tolerance
+FLAG_COUNT = 17
 
 ERROR_NONFINITE = 1
 ERROR_DT_MIN = 2
 ERROR_NEIGHBORS = 3
+ERROR_NONFINITE_OUTPUT = 4  # the guard's retries ended with a non-finite output
 
 # one atomic per thread instead of one per particle (same-address atomics serialise on the GPU)
 REDUCE_THREADS = 16384
@@ -143,43 +156,56 @@ def finish_step(
     if flags[ERROR] != 0:
         flags[RUNNING] = 0
         return
-    scalars[TIME] = scalars[TIME] + scalars[DT]
-    scalars[MAX_SPEED_SEEN] = wp.max(scalars[MAX_SPEED_SEEN], scalars[MAX_SPEED])
-    flags[STEPS] = flags[STEPS] + 1
-    flags[PPE_ITERATIONS] = flags[PPE_ITERATIONS] + ppe_iterations
+    if flags[RETRY] == 0:
+        scalars[TIME] = scalars[TIME] + scalars[DT]
+        scalars[MAX_SPEED_SEEN] = wp.max(scalars[MAX_SPEED_SEEN], scalars[MAX_SPEED])
+        flags[STEPS] = flags[STEPS] + 1
+        flags[PPE_ITERATIONS] = flags[PPE_ITERATIONS] + ppe_iterations + flags[STEP_PPE]
+        flags[PPE_UNCONVERGED] = flags[PPE_UNCONVERGED] + flags[STEP_UNCONVERGED]
+        flags[GUARD_HITS] = flags[GUARD_HITS] + flags[STEP_GUARD_HITS]
+    flags[RETRY] = 0  # a rejected attempt: the same step again from the same state, clock unchanged
+    flags[STEP_GUARD_HITS] = 0
+    flags[STEP_PPE] = 0
+    flags[STEP_UNCONVERGED] = 0
     if scalars[TARGET] - scalars[TIME] > limits.eps:
         flags[RUNNING] = 1
     else:
         flags[RUNNING] = 0
 
 
+@wp.func
+def step_kept(flags: wp.array(dtype=wp.int32)):
+    # graph mode: the step neither failed nor was rejected by the guard
+    return flags[ERROR] == 0 and flags[RETRY] == 0
+
+
 @wp.kernel
 def commit_vec3(src: wp.array(dtype=wp.vec3), flags: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.vec3)):
-    # graph mode: a failed step leaves the last good state in place
+    # graph mode: a failed or rejected step leaves the last good state in place
     i = wp.tid()
-    if flags[ERROR] == 0:
+    if step_kept(flags):
         dst[i] = src[i]
 
 
 @wp.kernel
 def restore_vec3(saved: wp.array(dtype=wp.vec3), flags: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.vec3)):
-    # graph mode: undo a failed step's update of solver state that lives across steps (lagged grad p)
+    # graph mode: undo a failed or rejected step's update of solver state that lives across steps (lagged grad p)
     i = wp.tid()
-    if flags[ERROR] != 0:
+    if not step_kept(flags):
         dst[i] = saved[i]
 
 
 @wp.kernel
 def commit_float(src: wp.array(dtype=float), flags: wp.array(dtype=wp.int32), dst: wp.array(dtype=float)):
     i = wp.tid()
-    if flags[ERROR] == 0:
+    if step_kept(flags):
         dst[i] = src[i]
 
 
 @wp.kernel
 def commit_int(src: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.int32)):
     i = wp.tid()
-    if flags[ERROR] == 0:
+    if step_kept(flags):
         dst[i] = src[i]
 
 
@@ -308,10 +334,12 @@ def jacobi_finish(
     scalars: wp.array(dtype=wp.float64),
     flags: wp.array(dtype=wp.int32),
 ):
-    flags[PPE_ITERATIONS] = flags[PPE_ITERATIONS] + ctrl[1]
+    flags[STEP_PPE] = ctrl[1]
     scalars[PPE_RESIDUAL] = wp.max(scalars[PPE_RESIDUAL], rel[0])
     if rel[0] > tolerance:
-        flags[PPE_UNCONVERGED] = flags[PPE_UNCONVERGED] + 1
+        flags[STEP_UNCONVERGED] = 1
+    else:
+        flags[STEP_UNCONVERGED] = 0
 
 
 # -- CG with its loop on the device: ctrl [loop condition, iterations, rhs is zero, broke down (d.Ad <= 0)];

@@ -140,12 +140,6 @@ CASES = [
     ("bad_set_key", None, ["--set", "numerics.spacing=0.001"], ["(--set)", "numerics.spacing = 0.001", "unknown key"]),
     ("bad_set_value", None, ["--set", "fluid.0.radius=huge"], ["(--set)", "fluid[0].radius = huge"]),
     ("missing_file", "missing", [], ["does_not_exist.toml", "not found"]),
-    (
-        "frame_graph_with_retries",
-        ("dt_max = 1e-3", "dt_max = 1e-3\nframe_graph = true"),
-        [],
-        ["numerics.frame_graph = true", "step_retries = 0", "(it is 4)"],
-    ),
 ]
 
 

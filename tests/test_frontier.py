@@ -68,12 +68,12 @@ def test_full_plan_sweeps_every_factor():
 
 
 def test_graph_configuration_runs_the_base_steps_as_one_graph():
-    assert GRAPH.overrides()[-2:] == ["numerics.step_retries=0", "numerics.frame_graph=true"]
+    assert GRAPH.overrides()[-1] == "numerics.frame_graph=true" and "step_retries" not in str(GRAPH.overrides())
     base = hydrostatic(BASE, 10, "cpu")
     graph = hydrostatic(GRAPH, 10, "cpu")
     # the same steps: only the way they are launched differs
     assert graph["steps"] == base["steps"]
-    assert graph["error"] == pytest.approx(base["error"], rel=1e-6)
+    assert graph["error"] == base["error"]
 
 
 def test_bench_cli_rejects_unknown_case(capsys):

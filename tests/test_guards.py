@@ -71,12 +71,51 @@ def test_a_stopped_run_keeps_its_completed_frames(tmp_path, monkeypatch):
 # -- the step guard: reject, restore, retry ------------------------------------------------------------------------
 
 
-def _guarded(*overrides, retries=2):
+def _guarded(*overrides, retries=2, graph=False):
     return dw.Simulation.from_scene(
         SCENES / "droplet_on_plate.toml",
         device="cpu",
         overrides=["numerics.particle_spacing=5e-4", f"numerics.step_retries={retries}", *overrides],
+        graph=graph,
     )
+
+
+def _assert_same_guarded_run(host, graph):
+    assert graph.guard.counters.to_dict() == host.guard.counters.to_dict()
+    assert graph.guard.scale == host.guard.scale
+    assert graph.steps == host.steps and graph.ppe_iterations_total == host.ppe_iterations_total
+    for field in ("positions", "velocities", "pressure"):
+        np.testing.assert_array_equal(getattr(graph, field)(), getattr(host, field)())
+
+
+def test_frame_graph_retries_an_unconverged_ppe_as_the_host_guard_does():
+    """In a frame graph the guard's decisions run on the device (kernels/guards.py guard_decide): a rejected
+    attempt is not committed and the step is redone at half dt. With the PPE held to 8 CG iterations one step of
+    the first two frames misses the tolerance and is retried; the graph takes the host guard's steps bit for bit."""
+    host, graph = (_guarded("numerics.pressure_max_iterations=8", graph=g) for g in (False, True))
+    for sim in (host, graph):
+        sim.step()  # the graph's first step runs on the host anyway (it compiles and allocates)
+    assert graph.guard.counters.retries == 0  # so the retry below happens inside the graph
+    for sim in (host, graph):
+        sim.advance_frame()
+        sim.advance_frame()
+    assert host.guard.counters.rejected["ppe_not_converged"] >= 1
+    _assert_same_guarded_run(host, graph)
+
+
+def test_frame_graph_backs_off_a_velocity_jump_as_the_host_guard_does(monkeypatch):
+    """A displacement limit far below the CFL step (0.005 dx) makes the guard reject velocity jumps and grow the
+    dt back between them; the graph (its limit taken at capture) and the host guard agree on every step."""
+    import dropsph_warp.frame_graph as fg
+    import dropsph_warp.guards as guards
+
+    monkeypatch.setattr(guards, "MAX_STEP_DISPLACEMENT", 0.005)
+    monkeypatch.setattr(fg, "MAX_STEP_DISPLACEMENT", 0.005)
+    host, graph = _guarded(retries=4), _guarded(retries=4, graph=True)
+    for sim in (host, graph):
+        sim.advance_frame()
+    assert host.guard.counters.rejected["velocity_jump"] > 0
+    _assert_same_guarded_run(host, graph)
 
 
 def test_unconverged_ppe_is_retried_from_the_untouched_input_state():

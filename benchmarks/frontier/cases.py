@@ -48,14 +48,14 @@ class Config:
     tolerance: float = 1.0e-4
     support: float = 3.0
     cfl: float = 0.25
-    frame_graph: bool = False  # ISPH: each advance as one device graph (numerics.frame_graph, no step retries)
+    frame_graph: bool = False  # each advance as one device graph (numerics.frame_graph; the same steps)
 
     def overrides(self) -> list[str]:
         ov = [f'numerics.scheme="{self.scheme}"', f"numerics.support_ratio={self.support}", f"numerics.cfl={self.cfl}"]
         if self.scheme == "isph":
             ov += [f'numerics.pressure_solver="{self.solver}"', f"numerics.pressure_tolerance={self.tolerance}"]
         if self.frame_graph:
-            ov += ["numerics.step_retries=0", "numerics.frame_graph=true"]
+            ov += ["numerics.frame_graph=true"]
         return ov
 
     def to_dict(self) -> dict:

@@ -6,7 +6,7 @@ WCSPH baseline over the validation cases; write JSON, a markdown table and one P
 
 Sweep (one factor at a time around the base configuration ISPH, CG, tolerance 1e-4, support ratio
 h/dx = 3, CFL 0.25): the base ISPH and the base WCSPH, each also advanced as one device graph per advance
-(``isph-cg-1e-4-graph``, ``wcsph-graph``: their fastest form, no step retries), at every resolution level of a
+(``isph-cg-1e-4-graph``, ``wcsph-graph``: their fastest form, the same steps), at every resolution level of a
 case, then the variants
 (Jacobi; CG at 1e-3 and 1e-5; support ratio 2; CFL 0.1 and 0.5; WCSPH at support 2 and at CFL 0.1) at the
 middle level.  Runs are ordered so that the levels come first and the variants after them; with
