@@ -34,4 +34,5 @@ def test_simulation_takes_the_scene_setting_unless_told():
     spec = load_scene("droplet_on_plate.toml", *FAST, "numerics.frame_graph=true")
     assert Simulation(spec, "cpu").graph is True
     assert Simulation(spec, "cpu", graph=False).graph is False
-    assert Simulation(load_scene("droplet_on_plate.toml", *FAST), "cpu").graph is False
+    assert Simulation(load_scene("droplet_on_plate.toml", *FAST, "numerics.frame_graph=false"), "cpu").graph is False
+    assert Simulation(load_scene("droplet_on_plate.toml", *FAST), "cpu").graph is True  # the scenes' default

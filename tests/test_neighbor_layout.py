@@ -98,8 +98,8 @@ def test_step_on_sliced_rows_equals_compact_rows(case):
     spec = load_scene("droplet_on_plate.toml", *SMALL, *CASES[case])
     if case.endswith("no_solids"):
         spec = replace(spec, solids=(), physics=replace(spec.physics, gravity=(0.0, 0.0, 0.0)))
-    compact = Simulation(spec, "cpu", sliced_neighbors=False)
-    sliced = Simulation(spec, "cpu", sliced_neighbors=True, record_launches=True)
+    compact = Simulation(spec, "cpu", sliced_neighbors=False, graph=False)
+    sliced = Simulation(spec, "cpu", sliced_neighbors=True, record_launches=True, graph=False)
     _same_two_frames(compact, sliced)
     np.testing.assert_array_equal(sliced.velocities(), compact.velocities())
     np.testing.assert_array_equal(sliced.pressure(), compact.pressure())
@@ -110,7 +110,7 @@ def test_step_on_sliced_rows_equals_compact_rows(case):
 
 def test_graph_frames_on_sliced_rows_equal_compact_eager_steps():
     spec = load_scene("droplet_on_plate.toml", *SMALL, *CASES["images_jacobi"])
-    eager = Simulation(spec, "cpu", sliced_neighbors=False)
+    eager = Simulation(spec, "cpu", sliced_neighbors=False, graph=False)
     graph = Simulation(spec, "cpu", sliced_neighbors=True, graph=True)
     _same_two_frames(eager, graph)
     np.testing.assert_array_equal(graph.velocities(), eager.velocities())

@@ -18,7 +18,7 @@ from dropsph_warp.kernels import step as stk
 from dropsph_warp.neighbors import NeighborList, brute_force_neighbors
 
 DATA = Path(__file__).parent / "data"
-# no step guard: a frame graph cannot retry a step (and a retry would make the two runs differ)
+# no step guard: these compare the bare step (the guard in a graph: tests/test_guards.py)
 SMALL = ["numerics.particle_spacing=5e-4", "output.fps=4000.0", "numerics.step_retries=0"]
 JACOBI = ['numerics.pressure_solver="jacobi"', "numerics.pressure_max_iterations=20"]
 SCENES = {
@@ -40,7 +40,7 @@ def _pair(overrides, no_solids=False, fixed=20):
     spec = load_scene("droplet_on_plate.toml", *SMALL, *JACOBI, *overrides)
     if no_solids:
         spec = replace(spec, solids=())
-    eager = Simulation(spec, "cpu", fixed_ppe_iterations=fixed)
+    eager = Simulation(spec, "cpu", fixed_ppe_iterations=fixed, graph=False)
     graph = Simulation(spec, "cpu", fixed_ppe_iterations=fixed, graph=True)
     return eager, graph
 
