@@ -69,6 +69,7 @@ def test_full_plan_sweeps_every_factor():
 
 def test_graph_configuration_runs_the_base_steps_as_one_graph():
     assert GRAPH.overrides()[-1] == "numerics.frame_graph=true" and "step_retries" not in str(GRAPH.overrides())
+    assert BASE.overrides()[-1] == "numerics.frame_graph=false"  # host-driven, whatever the scene says
     base = hydrostatic(BASE, 10, "cpu")
     graph = hydrostatic(GRAPH, 10, "cpu")
     # the same steps: only the way they are launched differs

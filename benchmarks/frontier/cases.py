@@ -54,8 +54,7 @@ class Config:
         ov = [f'numerics.scheme="{self.scheme}"', f"numerics.support_ratio={self.support}", f"numerics.cfl={self.cfl}"]
         if self.scheme == "isph":
             ov += [f'numerics.pressure_solver="{self.solver}"', f"numerics.pressure_tolerance={self.tolerance}"]
-        if self.frame_graph:
-            ov += ["numerics.frame_graph=true"]
+        ov.append(f"numerics.frame_graph={str(self.frame_graph).lower()}")  # explicit: the scenes set true
         return ov
 
     def to_dict(self) -> dict:
