@@ -305,7 +305,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_INPUT
-    from dropsph_warp.solver import SimulationError
+    from dropsph_warp.frame_graph import SimulationError
 
     try:
         result = run_scene(spec, device=args.device, progress=not args.quiet, resume=args.resume)

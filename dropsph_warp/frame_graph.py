@@ -118,8 +118,38 @@ class FrameGraphSolver:
         gp.has_residual = int(residual is not None)
         return gp
 
-    def _start_host_step(self, dt: float | None, dt_cap: float, dt_scale: float) -> None:
-        """Host-driven step: the requested dt, cap and back-off into ``scalars``, flags cleared."""
+    sound_speed = 0.0  # c0 [m/s] of an acoustic CFL limit (the WCSPH scheme's); 0: the advective one
+
+    # -- time step --------------------------------------------------------------------------------
+    def _fixed_limit(self) -> float:
+        """The state-independent limits: viscous C_nu dx^2 / nu and the terms' own [s]."""
+        num = self.spec.numerics
+        dx = num.particle_spacing
+        limits = [math.inf]
+        nu = self.spec.physics.viscosity / self.spec.physics.density
+        if nu > 0.0:
+            limits.append(num.viscous_number * dx * dx / nu)
+        limits.extend(t.dt_limit() for t in self.terms)
+        return min(limits)
+
+    def _limits(self) -> stk.StepLimits:
+        """What kernels/step.py ``compute_time_step`` needs for the adaptive dt."""
+        num = self.spec.numerics
+        lim = stk.StepLimits()
+        lim.dt_max = num.dt_max
+        lim.cfl_dx = num.cfl * num.particle_spacing
+        lim.force_number = num.force_number
+        lim.dx = num.particle_spacing
+        lim.fixed_limit = self._fixed_limit()
+        lim.dt_min = num.dt_min
+        lim.eps = 1e-9 / self.spec.output.fps
+        lim.sound_speed = self.sound_speed
+        return lim
+
+    def _host_forces(self, state_in: State, state_out: State, dt: float | None, dt_cap: float, dt_scale: float):
+        """A host-driven step up to its dt: the requested dt, cap and back-off into ``scalars``, the solver's
+        ``_forces`` (neighbours to dt, on the device), then dt and the checks read back. Returns (the forces'
+        context, the scalars); raises SimulationError for a non-finite input or a dt below dt_min."""
         hs = self._host_scalars
         hs[:] = 0.0
         hs[stk.DT_REQUEST] = 0.0 if dt is None else dt
@@ -127,6 +157,14 @@ class FrameGraphSolver:
         hs[stk.DT_SCALE] = dt_scale
         self.scalars.assign(hs)
         self.flags.zero_()
+        ctx = self._forces(state_in, state_out, self._limits(), check=None)
+        scalars = self.scalars.numpy()
+        flags = self.flags.numpy()
+        if flags[stk.NONFINITE] > 0:
+            raise SimulationError(self._nonfinite_message(state_in))
+        if flags[stk.ERROR] == stk.ERROR_DT_MIN:
+            raise SimulationError(self._dt_min_message(scalars))
+        return ctx, scalars
 
     def _graph(self, a: State, b: State, loop: bool, guard=None):
         key = (id(a), id(b), self.model.fluid_count, self.neighbors.index.shape[0], loop, guard is not None)

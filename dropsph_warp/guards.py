@@ -8,7 +8,7 @@ CFL number of 0.25). A rejected step is retried from the same input state (the s
 restored) with dt times ``BACKOFF``, at most ``numerics.step_retries`` times. The controller keeps the
 reduced scale for the next steps and lets it grow back by ``RECOVERY`` per accepted step. When the
 retries are used up, a step with non-finite output stops the run
-(:class:`~dropsph_warp.solver.SimulationError` naming the particles); an unconverged PPE or a jump is
+(:class:`~dropsph_warp.frame_graph.SimulationError` naming the particles); an unconverged PPE or a jump is
 accepted and counted.
 
 The policy lives here, outside the kernels; ``numerics.step_retries = 0`` switches it off (no check

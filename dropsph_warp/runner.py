@@ -65,7 +65,7 @@ def run_scene(
 ) -> RunResult:
     """Simulate ``spec.output.frames`` frames and write the USD cache and the metrics JSON.
 
-    If the simulation stops (:class:`~dropsph_warp.solver.SimulationError`), the cache and the metrics of
+    If the simulation stops (:class:`~dropsph_warp.frame_graph.SimulationError`), the cache and the metrics of
     the frames completed so far are written before the error propagates. With ``output.layout = "clips"``
     a checkpoint (:mod:`dropsph_warp.checkpoint`) is written atomically after every frame, and ``resume``
     continues a killed or stopped run from it (the frames already on disk are kept).
@@ -73,10 +73,10 @@ def run_scene(
     from .cache_output import FrameOutput, open_cache_writer
     from .checkpoint import checkpoint_path_for, load_checkpoint, save_checkpoint
     from .errors import InputError
+    from .frame_graph import SimulationError
     from .io.usd_colliders import write_colliders
     from .metrics import MetricsRecorder
     from .simulation import Simulation
-    from .solver import SimulationError
 
     usd_path = Path(out or spec.output.path)
     checkpoints = spec.output.layout == "clips"

@@ -13,10 +13,11 @@ import numpy as np
 import warp as wp
 
 from .errors import InputError
+from .frame_graph import SimulationError, StepInfo
 from .guards import BACKOFF, StepGuard, find_initial_overlaps, nonfinite_mask, nonfinite_message
 from .model import Model, build_model, make_params
 from .resources import check_memory
-from .solver import SimulationError, Solver, StepInfo
+from .solver import Solver
 from .spec import SceneSpec
 
 
@@ -34,7 +35,7 @@ class Simulation:
     """A running simulation of one scene on one Warp device.
 
     Attributes: ``time`` [s] simulated so far, ``frame`` (frames completed), ``steps`` taken,
-    ``last_step`` (:class:`~dropsph_warp.solver.StepInfo` of the latest step), ``removed_count``
+    ``last_step`` (:class:`~dropsph_warp.frame_graph.StepInfo` of the latest step), ``removed_count``
     (fluid particles removed after leaving the domain), ``initial_overlap_removed`` (fluid particles
     dropped before the first step because they overlapped, ``numerics.initial_overlap = "remove"``),
     ``guard`` (the :class:`~dropsph_warp.guards.StepGuard` with its retry counters; None when
@@ -108,7 +109,7 @@ class Simulation:
     def step(self, dt: float | None = None, dt_cap: float = float("inf")) -> StepInfo:
         """One solver step of ``dt`` [s] (adaptive when None, capped at ``dt_cap``).
 
-        Raises :class:`~dropsph_warp.solver.SimulationError` naming the step and time when the state
+        Raises :class:`~dropsph_warp.frame_graph.SimulationError` naming the step and time when the state
         turns non-finite or the time step collapses; the state before the failed step is kept.
         """
         if self.guard is None:

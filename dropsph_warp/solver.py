@@ -29,7 +29,7 @@ import math
 import numpy as np
 import warp as wp
 
-from .frame_graph import FrameGraphSolver, SimulationError, StepInfo
+from .frame_graph import FrameGraphSolver, StepInfo
 from .kernels import density as dk
 from .kernels import free_surface as fk
 from .kernels import integrate as ik
@@ -162,30 +162,6 @@ class Solver(FrameGraphSolver):
         limits.append(self._fixed_limit())
         return min(limits)
 
-    def _fixed_limit(self) -> float:
-        """The state-independent limits: viscous C_nu dx^2 / nu and the terms' own [s]."""
-        num = self.spec.numerics
-        dx = num.particle_spacing
-        limits = [math.inf]
-        nu = self.spec.physics.viscosity / self.spec.physics.density
-        if nu > 0.0:
-            limits.append(num.viscous_number * dx * dx / nu)
-        limits.extend(t.dt_limit() for t in self.terms)
-        return min(limits)
-
-    def _limits(self) -> stk.StepLimits:
-        num = self.spec.numerics
-        lim = stk.StepLimits()
-        lim.dt_max = num.dt_max
-        lim.cfl_dx = num.cfl * num.particle_spacing
-        lim.force_number = num.force_number
-        lim.dx = num.particle_spacing
-        lim.fixed_limit = self._fixed_limit()
-        lim.dt_min = num.dt_min
-        lim.eps = 1e-9 / self.spec.output.fps
-        lim.sound_speed = 0.0
-        return lim
-
     # -- the step -------------------------------------------------------------------------------
     def step(
         self,
@@ -203,14 +179,7 @@ class Solver(FrameGraphSolver):
         n = self.model.fluid_count
         if n != self.allocated_for:
             self._allocate(n)
-        self._start_host_step(dt, dt_cap, dt_scale)
-        ctx = self._forces(state_in, state_out, self._limits(), check=None)
-        scalars = self.scalars.numpy()
-        flags = self.flags.numpy()
-        if flags[stk.NONFINITE] > 0:
-            raise SimulationError(self._nonfinite_message(state_in))
-        if flags[stk.ERROR] == stk.ERROR_DT_MIN:
-            raise SimulationError(self._dt_min_message(scalars))
+        ctx, scalars = self._host_forces(state_in, state_out, dt, dt_cap, dt_scale)
         self._ensure_coefficients()
         result = self._projection(state_in, state_out, ctx, captured=False)
         guard_hits = int(self.flags.numpy()[stk.STEP_GUARD_HITS])

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .frame_graph import FrameGraphSolver, SimulationError, StepInfo
+from .frame_graph import FrameGraphSolver, StepInfo
 from .kernels import density as dk
 from .kernels import eos as ek
 from .kernels import free_surface as fk
@@ -193,7 +193,7 @@ class WcsphSolver(FrameGraphSolver):
     def time_step_limit(self, max_speed: float, max_acc: float) -> float:
         """dt [s] = min(cfl dx / (c0 + |u|), C_a sqrt(dx/|a|), C_nu dx^2/nu, term limits, dt_max).
 
-        Host twin of kernels/step.py ``compute_time_step`` with :meth:`_limits` (which the step uses).
+        Host twin of kernels/step.py ``compute_time_step`` with ``_limits()`` (which the step uses).
 
         The acoustic CFL with the same length dx as the ISPH advective one (cfl = 0.25 is 0.17 h'/c0 for
         the smoothing length h' = h/2 = 1.5 dx at support_ratio 3; 0.375 dx/c0 was unstable).
@@ -213,25 +213,6 @@ class WcsphSolver(FrameGraphSolver):
         """No lagged scratch arrays: the continuity density lives in the :class:`State`."""
         return {}
 
-    def _limits(self) -> stk.StepLimits:
-        num = self.spec.numerics
-        lim = stk.StepLimits()
-        lim.dt_max = num.dt_max
-        lim.cfl_dx = num.cfl * num.particle_spacing
-        lim.force_number = num.force_number
-        dx = num.particle_spacing
-        lim.dx = dx
-        limits = [math.inf]
-        nu = self.spec.physics.viscosity / self.spec.physics.density
-        if nu > 0.0:
-            limits.append(num.viscous_number * dx * dx / nu)
-        limits.extend(t.dt_limit() for t in self.terms)
-        lim.fixed_limit = min(limits)
-        lim.dt_min = num.dt_min
-        lim.eps = 1e-9 / self.spec.output.fps
-        lim.sound_speed = self.sound_speed
-        return lim
-
     def step(
         self,
         state_in: State,
@@ -247,14 +228,7 @@ class WcsphSolver(FrameGraphSolver):
         n = self.model.fluid_count
         if n != self.allocated_for:
             self._allocate(n)
-        self._start_host_step(dt, dt_cap, dt_scale)
-        ctx = self._forces(state_in, state_out, self._limits(), check=None)
-        scalars = self.scalars.numpy()
-        flags = self.flags.numpy()
-        if flags[stk.NONFINITE] > 0:
-            raise SimulationError(self._nonfinite_message(state_in))
-        if flags[stk.ERROR] == stk.ERROR_DT_MIN:
-            raise SimulationError(self._dt_min_message(scalars))
+        ctx, scalars = self._host_forces(state_in, state_out, dt, dt_cap, dt_scale)
         self._advance(state_in, state_out, ctx)
         guard_hits = int(self.flags.numpy()[stk.STEP_GUARD_HITS])
         return StepInfo(float(scalars[stk.DT]), 0, 0.0, True, float(scalars[stk.MAX_SPEED]), guard_hits)

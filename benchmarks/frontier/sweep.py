@@ -386,7 +386,7 @@ def run_sweep(
     """Run the sweep and write frontier_<tag>.json / .md / _<case>.png under ``out_dir``. Returns the result."""
     import warp as wp
 
-    from dropsph_warp.solver import SimulationError
+    from dropsph_warp.frame_graph import SimulationError
 
     wp.config.log_level = 30
     wp.config.quiet = True

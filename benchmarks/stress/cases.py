@@ -226,7 +226,7 @@ def run_case(
     case: Case, dim: int = 2, device: str = "cpu", steps: int = 400, samples: int = 50, budget: float = math.inf
 ):
     """Run one case and measure it (see the module docstring). ``budget``: wall seconds for the case."""
-    from dropsph_warp.solver import SimulationError
+    from dropsph_warp.frame_graph import SimulationError
 
     n_steps = case.steps or steps
     sim = build(case, dim, device)
