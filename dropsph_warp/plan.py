@@ -134,6 +134,21 @@ def describe_plan(spec: SceneSpec) -> str:
     lines = [f"step plan for {spec.name!r} ({spec.dimension}D, {how}):"]
     for i, stage in enumerate(step_plan(spec), 1):
         lines.append(f"{i:3d}. {stage.name:<24} {', '.join(stage.kernels):<60} # {stage.reason}")
+    if spec.numerics.frame_graph:
+        retries = spec.numerics.step_retries
+        guard = (
+            f"; the step guard's check there too (compute_state_check, guard_decide: up to {retries} retries "
+            "decided on the device)"
+            if retries > 0
+            else ""
+        )
+        restore = ", restore_vec3 (the lagged grad p of a failed step)" if spec.numerics.scheme == "isph" else ""
+        lines.append(
+            "each frame as one device graph (numerics.frame_graph): the stages above in a capture_while loop with "
+            "set_frame_cap before, check_neighbor_total after the neighbour stage (a list overflow stops the "
+            f"frame and grows the list), and commit_vec3, commit_float, commit_int{restore}, finish_step after "
+            f"each step (the clock and error flags on the device, one host synchronisation a frame){guard}"
+        )
     if spec.numerics.reorder_particles:
         lines.append(
             "after each frame: reorder_particles  compute_cell_keys, radix_sort_pairs, gather_vec3, gather_float, "

@@ -70,3 +70,27 @@ def test_plan_follows_scene_and_matches_launches(case):
     text = describe_plan(spec)
     for kernel in plan:
         assert kernel in text
+
+
+@pytest.mark.parametrize("scheme", ["isph", "wcsph"])
+@pytest.mark.parametrize("retries", [0, 2])
+def test_plan_names_what_a_frame_graph_launches(retries, scheme):
+    """With numerics.frame_graph the plan says how a frame runs: every kernel the captured frame launches
+    beyond the step's stages (the clock, the commits, and the step guard's device check when it is on) is in the
+    plan's text, and the guard's kernels only when there are retries."""
+    spec = load_scene(
+        "droplet_on_plate.toml",
+        *SMALL,
+        "numerics.frame_graph=true",
+        f"numerics.step_retries={retries}",
+        f'numerics.scheme="{scheme}"',
+    )
+    sim = Simulation(spec, "cpu", record_launches=True)
+    sim.advance_frame()  # the first step host-driven, the rest captured (recorded as they are captured)
+    launched = set(sim.solver.launched)
+    text = describe_plan(spec)
+    extra = launched - planned_kernels(spec)
+    assert {"set_frame_cap", "commit_vec3", "finish_step"} <= extra
+    for kernel in extra:
+        assert kernel in text, kernel
+    assert ("guard_decide" in launched) == (retries > 0) == ("guard_decide" in text)
