@@ -280,3 +280,24 @@ def test_a_non_finite_particle_is_not_removed_as_if_it_had_left_the_domain():
     with pytest.raises(dw.SimulationError, match=r"step 1 at t = .*: non-finite position or velocity in 1 particle"):
         sim.remove_escaped()
     assert sim.removed_count == 0
+
+
+@pytest.mark.parametrize("graph", [False, True])
+def test_non_finite_output_stops_a_frame_graph_as_the_host_guard(graph):
+    """A NaN lagged pressure gradient (restored before every retry) makes every attempt's output non-finite
+    while the input stays finite: host-driven and frame-graph runs both retry twice, stop naming the same
+    particles and the last dt, and keep the state of the last good step."""
+    sim = _guarded(graph=graph)
+    sim.step()
+    x_before = sim.positions()
+    gp = sim.solver.grad_p.numpy()
+    gp[:] = np.nan
+    sim.solver.grad_p.assign(gp)
+    with pytest.raises(
+        dw.SimulationError,
+        match=r"step \d+ at t = .* s: non-finite position, velocity or pressure in \d+ particle\(s\) after the step; "
+        r"first ids \[\d+, .*\] \(also after 2 retries down to dt = 2.500e-05 s\)",
+    ):
+        sim.advance_frame()
+    assert sim.guard.counters.rejected["non_finite"] == 2
+    assert np.array_equal(sim.positions(), x_before) and sim.steps == 1
