@@ -314,12 +314,21 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return EXIT_RUNTIME
     print(
         f"{spec.name}: {result.frames} frames, {result.steps} steps, {result.simulated_time * 1e3:.2f} ms simulated "
-        f"in {result.wall_time:.1f} s on {result.device} ({result.steps_per_second:.1f} steps/s, "
+        f"in {result.wall_time:.1f} s on {result.device}, {_FRAME_MODES[result.frame_mode]} "
+        f"({result.steps_per_second:.1f} steps/s, "
         f"mean PPE iterations {result.ppe_iterations_mean:.1f}); {result.removed_particles} particles left the domain"
         f"{_guard_summary(result)}\n"
         f"  USD cache: {result.usd_path}\n  metrics:   {result.metrics_path}"
     )
     return EXIT_OK
+
+
+_FRAME_MODES = {
+    "host": "host-driven steps",
+    "loop": "one device graph a frame",
+    "step": "one device graph a step",
+    "eager": "host-driven steps (no frame graph could be made)",
+}
 
 
 def _guard_summary(result) -> str:

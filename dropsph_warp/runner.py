@@ -26,6 +26,9 @@ class RunResult:
     initial_overlap_removed: int = 0
     resumed_from_frame: int | None = None
     steps_before_resume: int = 0
+    # how the frames ran: "host" (host-driven steps), or with numerics.frame_graph "loop" (one device graph a
+    # frame), "step" (a graph a step: no conditional graph nodes, the CPU device) or "eager" (no graph could be made)
+    frame_mode: str = "host"
 
     @property
     def steps_per_second(self) -> float:
@@ -168,6 +171,7 @@ def run_scene(
         initial_overlap_removed=sim.initial_overlap_removed,
         resumed_from_frame=start_frame if ckpt is not None else None,
         steps_before_resume=start_steps,
+        frame_mode=(getattr(sim.solver, "graph_mode", None) or "host") if sim.graph else "host",
     )
 
 

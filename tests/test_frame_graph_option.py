@@ -21,6 +21,8 @@ def test_frame_graph_cache_equals_host_driven_steps(tmp_path, scheme):
         assert result.frames == 3
         caches[flag] = (result, read_frames(result.usd_path))
     (r_off, frames_off), (r_on, frames_on) = caches["false"], caches["true"]
+    # the CPU device has no conditional graph nodes: a graph per step
+    assert (r_off.frame_mode, r_on.frame_mode) == ("host", "step")
     assert r_on.steps == r_off.steps > 3
     assert r_on.ppe_iterations_mean == r_off.ppe_iterations_mean
     assert len(frames_on) == len(frames_off) == 4  # frame 0 and three more
