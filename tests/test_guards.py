@@ -301,3 +301,15 @@ def test_non_finite_output_stops_a_frame_graph_as_the_host_guard(graph):
         sim.advance_frame()
     assert sim.guard.counters.rejected["non_finite"] == 2
     assert np.array_equal(sim.positions(), x_before) and sim.steps == 1
+
+
+def test_guarded_frame_graph_without_a_graph_steps_on_the_host():
+    """Where no graph can be made (run_frame's "eager" mode) a guarded frame is handed back to the host loop,
+    which applies the guard as always: the same steps as a host-driven run."""
+    host, graph = (_guarded("numerics.pressure_max_iterations=8", graph=g) for g in (False, True))
+    graph.solver.graph_mode = "eager"
+    for sim in (host, graph):
+        sim.advance_frame()
+        sim.advance_frame()
+    assert host.guard.counters.rejected["ppe_not_converged"] >= 1
+    _assert_same_guarded_run(host, graph)
