@@ -1,4 +1,6 @@
-"""Checks of a step's output state for the step guard (non-finite values, largest speed)."""
+"""The step guard on the device: checks of a step's output state (non-finite values, largest speed) and, in a
+frame graph, the guard's decision (``guard_decide``: accept, retry at the backed-off dt, or stop), the policy of
+``dropsph_warp.guards`` in the same order and float64 arithmetic as the host guard."""
 
 import warp as wp
 
