@@ -211,7 +211,8 @@ class FrameGraphSolver:
 
         guard: the :class:`~dropsph_warp.guards.StepGuard` whose policy the graph applies (its dt scale is
         read at the start and written back, its counters grow), or None (no step is ever rejected).
-        Needs a prior :meth:`step` (it allocates the terms' buffers and compiles the kernels).
+        Needs a prior :meth:`step`, and one after the particle count changed (it allocates the terms' buffers,
+        compiles the kernels and gives a changed count fresh scratch, as the host path does).
         Returns (the frame's StepInfo: last dt, summed PPE iterations and guard hits, max speed; steps), or
         None where no graph can be made and a guard is given: the caller then steps on the host.
         One CUDA graph launch and one host synchronisation per frame (one per step where the driver
@@ -220,6 +221,12 @@ class FrameGraphSolver:
         why = self.graph_supported()
         if why is not None:
             raise RuntimeError(why)
+        if self.allocated_for != self.model.fluid_count:
+            # the host step reallocates (zeroed) scratch for a changed count; a graph would replay stale buffers
+            raise RuntimeError(
+                f"run_frame after the particle count changed ({self.allocated_for} -> {self.model.fluid_count}) "
+                "needs one host step first (Simulation.advance does that)"
+            )
         if self.graph_mode is None:
             self.graph_mode = "loop" if wp.is_conditional_graph_supported() else "step"
             if self.graph_mode == "loop" and wp.get_device(self.device).is_cuda:

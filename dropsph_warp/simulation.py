@@ -90,6 +90,7 @@ class Simulation:
         self._reorder = None  # CellReorder, made on first use (numerics.reorder_particles)
         self.last_step: StepInfo | None = None
         self.ppe_iterations_total = 0
+        self._graph_primed = False  # a host step has run since construction / the last load_state_dict
 
     @classmethod
     def from_scene(cls, path, device: str | None = None, overrides=None, **kwargs) -> Simulation:
@@ -158,8 +159,9 @@ class Simulation:
         target = self.time + duration
         taken = 0
         if self.graph and target - self.time > 1e-9 * self.frame_duration:
-            if self.steps == 0:  # the first step runs eagerly: it compiles and allocates what the graph replays
+            if self._host_step_first():
                 info = self.step(dt_cap=target - self.time)
+                self._graph_primed = True
                 taken += 1
                 if callback is not None:
                     callback(self, info)
@@ -175,6 +177,14 @@ class Simulation:
         if self.spec.numerics.reorder_particles:
             self.reorder_particles()
         return taken
+
+    def _host_step_first(self) -> bool:
+        """Whether the next graph frame starts with a host step: the first one, the first after a checkpoint load,
+        and the first after the particle count changed (particles left the domain) run on the host, where the step
+        compiles, allocates what the graph replays and gives a changed count fresh (zeroed) scratch."""
+        if not self._graph_primed:
+            return True
+        return getattr(self.solver, "allocated_for", self.fluid_count) != self.fluid_count
 
     def _advance_graph(self, target: float, callback) -> int:
         """The whole way to ``target`` on the device (state stays in ``self._state``), the step guard applied
@@ -343,6 +353,7 @@ class Simulation:
         self.last_step = None if d.get("last_step") is None else StepInfo(**d["last_step"])
         if self.guard is not None and d.get("guard") is not None:
             self.guard.load_state_dict(d["guard"])
+        self._graph_primed = False
 
     # -- reading back ---------------------------------------------------------------------------
     @property
