@@ -13,6 +13,19 @@ wp.init()
 
 REPO = Path(__file__).resolve().parents[1]
 SCENES = REPO / "scenes"
+# a 2D drop thrown sideways from droplet_on_plate.toml: particles leave the domain from the third frame on
+ESCAPE_2D = [
+    "numerics.particle_spacing=5e-4",
+    "scene.dimension=2",
+    "domain.lower=[-0.004, 0.0]",
+    "domain.upper=[0.004, 0.008]",
+    "physics.gravity=[0.0, -9.81]",
+    "fluid.0.center=[0.0, 0.0023]",
+    "fluid.0.velocity=[1.5, -1.0]",
+    "solid.0.point=[0.0, 0.0]",
+    "solid.0.normal=[0.0, 1.0]",
+    "output.fps=2000",
+]
 
 DEVICES = ["cpu"] + (["cuda:0"] if wp.is_cuda_available() else [])
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import load_scene
+from conftest import ESCAPE_2D, load_scene
 
 from dropsph_warp import Simulation, read_frames, run_scene
 
@@ -40,24 +40,10 @@ def test_simulation_takes_the_scene_setting_unless_told():
     assert Simulation(load_scene("droplet_on_plate.toml", *FAST), "cpu").graph is True  # the scenes' default
 
 
-ESCAPING = [  # a 2D drop thrown sideways: particles leave the domain from the third frame on
-    "numerics.particle_spacing=5e-4",
-    "scene.dimension=2",
-    "domain.lower=[-0.004, 0.0]",
-    "domain.upper=[0.004, 0.008]",
-    "physics.gravity=[0.0, -9.81]",
-    "fluid.0.center=[0.0, 0.0023]",
-    "fluid.0.velocity=[1.5, -1.0]",
-    "solid.0.point=[0.0, 0.0]",
-    "solid.0.normal=[0.0, 1.0]",
-    "output.fps=2000",
-]
-
-
 def test_frame_graph_after_particles_left_equals_host_driven_steps():
     """A changed particle count gives the solver fresh (zeroed) scratch at the next step on the host; the graph
     path must do the same (its first step after the change runs on the host), and after a checkpoint load too."""
-    spec = load_scene("droplet_on_plate.toml", *ESCAPING)
+    spec = load_scene("droplet_on_plate.toml", *ESCAPE_2D)
     host, graph = Simulation(spec, "cpu", graph=False), Simulation(spec, "cpu", graph=True)
     for _ in range(8):
         host.advance_frame()

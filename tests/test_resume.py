@@ -4,25 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import SCENES
+from conftest import ESCAPE_2D, SCENES
 
 import dropsph_warp as dw
 from dropsph_warp.checkpoint import load_checkpoint, save_checkpoint
 from dropsph_warp.errors import InputError
 
 # a 2D drop thrown sideways out of a small box: removals at frame ends, wall contact, shifting, CG
-ESCAPE_2D = [
-    "numerics.particle_spacing=5e-4",
-    "scene.dimension=2",
-    "domain.lower=[-0.004, 0.0]",
-    "domain.upper=[0.004, 0.008]",
-    "physics.gravity=[0.0, -9.81]",
-    "fluid.0.center=[0.0, 0.0023]",
-    "fluid.0.velocity=[1.5, -1.0]",
-    "solid.0.point=[0.0, 0.0]",
-    "solid.0.normal=[0.0, 1.0]",
-    "output.fps=2000",
-]
 
 
 def _sim(*extra):
