@@ -3,8 +3,10 @@ step where the driver has no conditional graph nodes, or host-driven steps as th
 
 :class:`FrameGraphSolver` is the part the ISPH (:class:`~dropsph_warp.solver.Solver`) and the weakly
 compressible (:class:`~dropsph_warp.wcsph_solver.WcsphSolver`) steps share: the graphs, the clock and the
-error flags on the device (``kernels/step.py``), the neighbour grid a CUDA frame loop can capture.  A solver
-provides ``_step_body(a, b, limits)`` (one step a -> b and its commit back into a, no host synchronisation),
+error flags on the device (``kernels/step.py``), the neighbour grid a CUDA frame loop can capture, and the
+first half of every step (``_forces``: neighbours to dt).  A solver provides ``_summation_density(state_out)``
+(where the step's summation density goes), ``_step_body(a, b, limits)`` (one step a -> b and its commit back
+into a, no host synchronisation),
 ``_limits()``, ``_prepare_capture(n)`` (what must exist before a capture: a conditional body cannot allocate),
 ``_frame_residual(scalars)``, ``_ppe_check()``, ``_nonfinite_message(state)`` and the host-driven ``step``.
 
@@ -24,10 +26,13 @@ import numpy as np
 import warp as wp
 
 from .guards import BACKOFF, MAX_STEP_DISPLACEMENT, RECOVERY, nonfinite_message
+from .kernels import density as dk
+from .kernels import free_surface as fk
 from .kernels import guards as gk
 from .kernels import step as stk
 from .model import State
 from .neighbors import NeighborList, grid_dim_for
+from .terms import StepContext, accumulate_accelerations
 
 
 class SimulationError(RuntimeError):
@@ -146,6 +151,54 @@ class FrameGraphSolver:
         lim.sound_speed = self.sound_speed
         return lim
 
+    def _forces(self, state_in: State, state_out: State, limits, check) -> StepContext:
+        """Neighbours, geometry, free surface, non-pressure accelerations, dt (all on the device); the
+        summation density goes to ``_summation_density(state_out)``."""
+        model = self.model
+        n = model.fluid_count
+        p = model.params
+        nb = self.neighbors
+        p.neighbor_stride = nb.stride  # every neighbour pass of this step reads the list's layout from here
+        nb.build(state_in.particle_x, n, check)
+        if self.launched is not None:
+            self.launched += nb.kernel_names()
+            if check is not None:
+                self.launched.append(nb.check_kernel_name())
+        lists = [nb.start, nb.count, nb.index]
+        density = self._summation_density(state_out)
+        self._launch(
+            dk.compute_geometry,
+            n,
+            [state_in.particle_x, *lists, p],
+            [density, self.divergence, self.color_grad, self.renorm],
+        )
+        threshold = self.spec.free_surface_divergence
+        self._launch(
+            fk.compute_free_surface,
+            n,
+            [state_in.particle_x, self.divergence, density, self.color_grad, *lists, p, threshold],
+            [state_out.particle_free_surface],
+        )
+
+        buffers = {
+            "free_surface": state_out.particle_free_surface,
+            "density": density,
+            "color_grad": self.color_grad,
+        }
+        ctx = accumulate_accelerations(
+            self._launch, model, state_in, nb, self.acc, self.terms, buffers, self.has_gravity
+        )
+
+        self.maxima.zero_()
+        self._launch(
+            stk.compute_step_maxima,
+            min(max(n, 1), stk.REDUCE_THREADS),
+            [state_in.particle_v, self.acc, n],
+            [self.maxima, self.flags],
+        )
+        self._launch(stk.compute_time_step, 1, [self.maxima, limits], [self.scalars, self.flags])
+        return ctx
+
     def _host_forces(self, state_in: State, state_out: State, dt: float | None, dt_cap: float, dt_scale: float):
         """A host-driven step up to its dt: the requested dt, cap and back-off into ``scalars``, the solver's
         ``_forces`` (neighbours to dt, on the device), then dt and the checks read back. Returns (the forces'
@@ -205,6 +258,10 @@ class FrameGraphSolver:
         flags[stk.RUNNING] = 1
         flags[stk.ATTEMPT] = attempt
         self.flags.assign(flags)
+
+    def _continue_clock(self, scalars, flags, target: float) -> None:
+        """The next launch of the same frame: from the time reached, with the guard's dt scale and attempt."""
+        self._set_clock(float(scalars[stk.TIME]), target, float(scalars[stk.DT_SCALE]), int(flags[stk.ATTEMPT]))
 
     def run_frame(self, a: State, b: State, time: float, target: float, guard=None) -> tuple[StepInfo, int] | None:
         """Steps from ``time`` to ``target`` [s] on the device, state in ``a`` (``b`` is scratch).
@@ -276,7 +333,7 @@ class FrameGraphSolver:
                 # grow the list (a step that did not fit left the state untouched) and carry on
                 needed = int(self.neighbors_needed.numpy()[0])
                 self.neighbors.reserve(self.model.particle_count, int(needed * 1.25) + 16)
-                self._set_clock(float(scalars[stk.TIME]), target, float(scalars[stk.DT_SCALE]), int(flags[stk.ATTEMPT]))
+                self._continue_clock(scalars, flags, target)
                 graph = self._graph(a, b, loop, guard)
                 continue
             if error == stk.ERROR_NONFINITE:
@@ -290,7 +347,7 @@ class FrameGraphSolver:
                 raise SimulationError(self._dt_min_message(scalars))
             if loop or flags[stk.RUNNING] == 0:
                 break
-            self._set_clock(float(scalars[stk.TIME]), target, float(scalars[stk.DT_SCALE]), int(flags[stk.ATTEMPT]))
+            self._continue_clock(scalars, flags, target)
         residual = self._frame_residual(scalars)
         info = StepInfo(float(scalars[stk.DT]), iterations, residual, unconverged == 0, max_speed, hits)
         return info, steps

@@ -184,7 +184,7 @@ class Simulation:
         compiles, allocates what the graph replays and gives a changed count fresh (zeroed) scratch."""
         if not self._graph_primed:
             return True
-        return getattr(self.solver, "allocated_for", self.fluid_count) != self.fluid_count
+        return self.solver.allocated_for != self.fluid_count
 
     def _advance_graph(self, target: float, callback) -> int:
         """The whole way to ``target`` on the device (state stays in ``self._state``), the step guard applied

@@ -30,15 +30,13 @@ import numpy as np
 import warp as wp
 
 from .frame_graph import FrameGraphSolver, StepInfo
-from .kernels import density as dk
-from .kernels import free_surface as fk
 from .kernels import integrate as ik
 from .kernels import pressure as pk
 from .kernels import shifting as sk
 from .kernels import step as stk
 from .model import Model, State
 from .pressure_solvers import PressureOperator, SolveResult, launch_rows, make_pressure_solver
-from .terms import StepContext, accumulate_accelerations, active_terms
+from .terms import StepContext, active_terms
 
 
 class Solver(FrameGraphSolver):
@@ -192,51 +190,8 @@ class Solver(FrameGraphSolver):
             guard_hits,
         )
 
-    def _forces(self, state_in: State, state_out: State, limits, check) -> StepContext:
-        """Neighbours, geometry, free surface, non-pressure accelerations, dt (all on the device)."""
-        model = self.model
-        n = model.fluid_count
-        p = model.params
-        nb = self.neighbors
-        p.neighbor_stride = nb.stride  # every neighbour pass of this step reads the list's layout from here
-        nb.build(state_in.particle_x, n, check)
-        if self.launched is not None:
-            self.launched += nb.kernel_names()
-            if check is not None:
-                self.launched.append(nb.check_kernel_name())
-        lists = [nb.start, nb.count, nb.index]
-        self._launch(
-            dk.compute_geometry,
-            n,
-            [state_in.particle_x, *lists, p],
-            [state_out.particle_density, self.divergence, self.color_grad, self.renorm],
-        )
-        threshold = self.spec.free_surface_divergence
-        self._launch(
-            fk.compute_free_surface,
-            n,
-            [state_in.particle_x, self.divergence, state_out.particle_density, self.color_grad, *lists, p, threshold],
-            [state_out.particle_free_surface],
-        )
-
-        buffers = {
-            "free_surface": state_out.particle_free_surface,
-            "density": state_out.particle_density,
-            "color_grad": self.color_grad,
-        }
-        ctx = accumulate_accelerations(
-            self._launch, model, state_in, nb, self.acc, self.terms, buffers, self.has_gravity
-        )
-
-        self.maxima.zero_()
-        self._launch(
-            stk.compute_step_maxima,
-            min(max(n, 1), stk.REDUCE_THREADS),
-            [state_in.particle_v, self.acc, n],
-            [self.maxima, self.flags],
-        )
-        self._launch(stk.compute_time_step, 1, [self.maxima, limits], [self.scalars, self.flags])
-        return ctx
+    def _summation_density(self, state_out: State) -> wp.array:
+        return state_out.particle_density  # the ISPH state's density is the summation density
 
     def _projection(self, state_in: State, state_out: State, ctx: StepContext, captured: bool) -> SolveResult:
         """Predict, PPE, pressure correction, move, shift (dt read from ``self.scalars``)."""

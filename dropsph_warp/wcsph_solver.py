@@ -26,9 +26,7 @@ import numpy as np
 import warp as wp
 
 from .frame_graph import FrameGraphSolver, StepInfo
-from .kernels import density as dk
 from .kernels import eos as ek
-from .kernels import free_surface as fk
 from .kernels import integrate as ik
 from .kernels import shifting as sk
 from .kernels import step as stk
@@ -36,7 +34,7 @@ from .model import Model, State
 from .pressure_solvers import launch_rows
 from .sampling import sample_fluid_body
 from .spec import SceneSpec
-from .terms import accumulate_accelerations, active_terms
+from .terms import active_terms
 
 
 @dataclass(frozen=True)
@@ -233,56 +231,8 @@ class WcsphSolver(FrameGraphSolver):
         guard_hits = int(self.flags.numpy()[stk.STEP_GUARD_HITS])
         return StepInfo(float(scalars[stk.DT]), 0, 0.0, True, float(scalars[stk.MAX_SPEED]), guard_hits)
 
-    def _forces(self, state_in: State, state_out: State, limits, check):
-        """Neighbours, geometry, free surface, non-pressure accelerations, dt (all on the device)."""
-        model = self.model
-        n = model.fluid_count
-        p = model.params
-        nb = self.neighbors
-        p.neighbor_stride = nb.stride
-        nb.build(state_in.particle_x, n, check)
-        if self.launched is not None:
-            self.launched += nb.kernel_names()
-            if check is not None:
-                self.launched.append(nb.check_kernel_name())
-        lists = [nb.start, nb.count, nb.index]
-        self._launch(
-            dk.compute_geometry,
-            n,
-            [state_in.particle_x, *lists, p],
-            [self.summation_density, self.divergence, self.color_grad, self.renorm],
-        )
-        self._launch(
-            fk.compute_free_surface,
-            n,
-            [
-                state_in.particle_x,
-                self.divergence,
-                self.summation_density,
-                self.color_grad,
-                *lists,
-                p,
-                self.spec.free_surface_divergence,
-            ],
-            [state_out.particle_free_surface],
-        )
-        buffers = {
-            "free_surface": state_out.particle_free_surface,
-            "density": self.summation_density,
-            "color_grad": self.color_grad,
-        }
-        ctx = accumulate_accelerations(
-            self._launch, model, state_in, nb, self.acc, self.terms, buffers, self.has_gravity
-        )
-        self.maxima.zero_()
-        self._launch(
-            stk.compute_step_maxima,
-            min(max(n, 1), stk.REDUCE_THREADS),
-            [state_in.particle_v, self.acc, n],
-            [self.maxima, self.flags],
-        )
-        self._launch(stk.compute_time_step, 1, [self.maxima, limits], [self.scalars, self.flags])
-        return ctx
+    def _summation_density(self, state_out: State) -> wp.array:
+        return self.summation_density  # the state holds the continuity density
 
     def _advance(self, state_in: State, state_out: State, ctx) -> None:
         """Pressure force and continuity, then u, rho and x (dt read from ``self.scalars``)."""
