@@ -48,6 +48,18 @@ def point_cloud(count: int, dimension: int, seed: int, snap: float | None = None
     return pts, wp.array(pts.astype(np.float32), dtype=wp.vec3, device="cpu")
 
 
+def build_into_a_third(nl, x, count: int, full: int):
+    """Build ``nl`` for ``count`` points with its index cut to a third of the ``full`` list's entries and the
+    graph path's capacity check on; returns the (needed, flags) arrays that check wrote."""
+    from dropsph_warp.kernels import step as stk
+
+    nl.index = wp.zeros(full // 3, dtype=wp.int32, device="cpu")
+    needed = wp.zeros(1, dtype=wp.int32, device="cpu")
+    flags = wp.zeros(stk.FLAG_COUNT, dtype=wp.int32, device="cpu")
+    nl.build(x, count, check=(needed, flags))
+    return needed, flags
+
+
 def assert_same_lists(a, b) -> None:
     """Two NeighborLists hold the same rows at the same starts, entry for entry."""
     np.testing.assert_array_equal(a.start.numpy(), b.start.numpy())

@@ -5,8 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import warp as wp
-from conftest import assert_same_lists, load_scene, point_cloud
+from conftest import assert_same_lists, build_into_a_third, load_scene, point_cloud
 
 from dropsph_warp import Simulation
 from dropsph_warp.cell_grid import CellGrid
@@ -52,10 +51,7 @@ def test_cell_grid_overflow_is_flagged_like_the_hash_grid():
     nl = NeighborList(0.0015, 3, "cpu", cell_grid=True)
     nl.build(x, len(pts))
     full = nl.total
-    nl.index = wp.zeros(full // 3, dtype=wp.int32, device="cpu")
-    needed = wp.zeros(1, dtype=wp.int32, device="cpu")
-    flags = wp.zeros(stk.FLAG_COUNT, dtype=wp.int32, device="cpu")
-    nl.build(x, len(pts), check=(needed, flags))
+    needed, flags = build_into_a_third(nl, x, len(pts), full)
     assert flags.numpy()[stk.ERROR] == stk.ERROR_NEIGHBORS and needed.numpy()[0] == full
     count = nl.count.numpy()
     assert ((count == 0) | (nl.start.numpy() + count <= full // 3)).all() and (count == 0).any()

@@ -6,8 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import warp as wp
-from conftest import assert_same_lists, point_cloud
+from conftest import assert_same_lists, build_into_a_third, point_cloud
 
 from dropsph_warp.kernels import step as stk
 from dropsph_warp.neighbors import NeighborList, brute_force_neighbors
@@ -37,11 +36,9 @@ def test_serial_build_grows_the_list_and_flags_overflow_like_the_fill():
     full = serial.total
     assert serial.index.shape[0] >= full > 0
     assert serial.as_sets() == brute_force_neighbors(pts, len(pts), 0.0015)
-    needed = {k: wp.zeros(1, dtype=wp.int32, device="cpu") for k in ("s", "p")}
-    flags = {k: wp.zeros(stk.FLAG_COUNT, dtype=wp.int32, device="cpu") for k in ("s", "p")}
+    needed, flags = {}, {}
     for key, nl in (("s", serial), ("p", parallel)):
-        nl.index = wp.zeros(full // 3, dtype=wp.int32, device="cpu")
-        nl.build(x, len(pts), check=(needed[key], flags[key]))
+        needed[key], flags[key] = build_into_a_third(nl, x, len(pts), full)
         assert flags[key].numpy()[stk.ERROR] == stk.ERROR_NEIGHBORS
         assert needed[key].numpy()[0] == full
     np.testing.assert_array_equal(serial.count.numpy(), parallel.count.numpy())  # the same rows emptied

@@ -8,8 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-import warp as wp
-from conftest import load_scene, point_cloud
+from conftest import build_into_a_third, load_scene, point_cloud
 
 from dropsph_warp import Simulation
 from dropsph_warp.kernels import step as stk
@@ -54,10 +53,7 @@ def test_sliced_overflow_is_flagged_and_safe():
     nl = NeighborList(0.0015, 3, "cpu", sliced=True)
     nl.build(x, len(pts))
     full = nl.total
-    nl.index = wp.zeros(full // 3, dtype=wp.int32, device="cpu")
-    needed = wp.zeros(1, dtype=wp.int32, device="cpu")
-    flags = wp.zeros(stk.FLAG_COUNT, dtype=wp.int32, device="cpu")
-    nl.build(x, len(pts), check=(needed, flags))
+    needed, flags = build_into_a_third(nl, x, len(pts), full)
     assert flags.numpy()[stk.ERROR] == stk.ERROR_NEIGHBORS and needed.numpy()[0] == full
     start, count = nl.start.numpy(), nl.count.numpy()
     last_entry = start + (count - 1) * NEIGHBOR_SLICE
