@@ -62,7 +62,10 @@ def _fluid_device_bytes(spec, cpu: bool = True) -> float:
     terms = 0
     phys = spec.physics
     if phys.surface_tension > 0.0:
-        terms += vec3 + 2 * f32 if phys.surface_tension_model == "laplace_pressure" else vec3
+        if phys.surface_tension_model == "laplace_pressure":
+            terms += vec3 + 2 * f32 + (vec3 if spec.numerics.curvature_estimator == "wide_normal" else 0)
+        else:
+            terms += vec3
         if phys.wetting == "contact_force" and spec.solids:
             terms += i32 + vec3 + f32 + vec3
     grid = 2 * i32  # hash grid point ids and cells

@@ -108,6 +108,9 @@ class NumericsSpec:
     fraction of the dimension [-]; None picks 0.8 in 2D and 0.87 in 3D (wall particles count as
     neighbours, so a liquid corner against a wall has div r ~ 0.75 d and must still be flagged).
     curvature_weight: weight w of Akinci's curvature term relative to cohesion (1 = as published) [-].
+    curvature_estimator: the Laplace-pressure model's curvature, ``"wide_normal"`` (the renormalised divergence
+    of a colour-field normal of support 2h, carried to the surface; see :mod:`dropsph_warp.kernels.curvature`)
+    or ``"surface_layer"`` (the divergence of the support-h normals over the surface layer, before session 7).
     frame_graph: advance each output frame as one device graph
     (:meth:`dropsph_warp.frame_graph.FrameGraphSolver.run_frame`: a CUDA graph on a GPU, no host round trip
     between steps; Warp's API capture on the CPU) in ``dropsph run`` and :func:`~dropsph_warp.runner.run_scene`,
@@ -141,6 +144,7 @@ class NumericsSpec:
     shifting: float = 2.0
     free_surface_threshold: float | None = None
     curvature_weight: float = 1.0
+    curvature_estimator: str = "wide_normal"
     zero_virial_cohesion: bool = True
     step_retries: int = 4
     frame_graph: bool = False

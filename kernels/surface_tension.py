@@ -121,49 +121,6 @@ def eval_surface_tension_akinci(
 
 
 @wp.kernel
-def compute_surface_curvature(
-    particle_x: wp.array(dtype=wp.vec3),
-    particle_normal: wp.array(dtype=wp.vec3),
-    particle_free_surface: wp.array(dtype=wp.int32),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    params: SphParams,
-    normal_threshold: float,
-    sigma: float,
-    # outputs
-    surface_pressure: wp.array(dtype=float),
-):
-    # kappa_i = div n_hat = (d - 1) sum_j V (n_hat_j - n_hat_i).grad W_ij / sum_j V (x_j - x_i).grad W_ij over
-    # the neighbours of the surface layer (|n| above the threshold): n_hat varies only along the surface, and
-    # the denominator, the position divergence of that same layer (d - 1 on a smooth surface), normalises it.
-    i = wp.tid()
-    p_laplace = float(0.0)
-    ni = particle_normal[i]
-    li = wp.length(ni)
-    if particle_free_surface[i] != 0 and li > normal_threshold:
-        nhat_i = ni / li
-        xi = particle_x[i]
-        div_n = float(0.0)
-        div_x = float(0.0)
-        start = neighbor_start[i]
-        for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
-            j = neighbor_index[k]
-            if j < params.fluid_count:
-                nj = particle_normal[j]
-                lj = wp.length(nj)
-                if lj > normal_threshold:
-                    rij = xi - particle_x[j]
-                    r = wp.length(rij)
-                    gw = params.volume * cubic_grad(rij, r, params.support, params.kernel_norm)
-                    div_n += wp.dot(nj / lj - nhat_i, gw)
-                    div_x -= wp.dot(rij, gw)
-        if div_x > 0.1:
-            p_laplace = sigma * float(params.dimension - 1) * div_n / div_x
-    surface_pressure[i] = p_laplace
-
-
-@wp.kernel
 def smooth_surface_pressure(
     particle_x: wp.array(dtype=wp.vec3),
     particle_free_surface: wp.array(dtype=wp.int32),

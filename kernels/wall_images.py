@@ -152,7 +152,7 @@ def mirrored_surface_curvature(
     # outputs
     surface_pressure: wp.array(dtype=float),
 ):
-    # kernels/surface_tension.compute_surface_curvature for particles near a wall, images included; the
+    # kernels/curvature.compute_surface_curvature for particles near a wall, images included; the
     # others keep the value that kernel wrote
     i = wp.tid()
     nw = plane_normal[i]

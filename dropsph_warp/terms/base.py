@@ -36,6 +36,11 @@ class Term:
     def enabled(cls, spec) -> bool:
         raise NotImplementedError
 
+    @classmethod
+    def kernels_for(cls, spec) -> tuple[str, ...]:
+        """The kernels this term launches in ``spec``'s step (``kernel_names`` unless an option drops some)."""
+        return cls.kernel_names
+
     def prepare(self, ctx: StepContext) -> None:
         """Passes that must run before any term applies (e.g. surface normals)."""
 

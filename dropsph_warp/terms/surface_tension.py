@@ -7,6 +7,8 @@ import math
 import numpy as np
 import warp as wp
 
+from ..cell_grid import CellGrid
+from ..kernels import curvature as ck
 from ..kernels import surface_tension as stk
 from ..kernels import wall_images as wik
 from ..kernels.sph_kernels import cubic_norm
@@ -25,20 +27,32 @@ def solid_cohesion_weights(spec) -> np.ndarray:
 
 class SurfaceTensionLaplacePressure(Term):
     """Surface tension as the Laplace-pressure boundary condition of the PPE: p = sigma kappa on the free
-    surface, kappa = div n_hat from the liquid's colour-field normals. On when sigma > 0 and
-    physics.surface_tension_model = "laplace_pressure"."""
+    surface, kappa from the liquid's colour-field normals (``numerics.curvature_estimator``, see
+    :mod:`dropsph_warp.kernels.curvature`). On when sigma > 0 and physics.surface_tension_model =
+    "laplace_pressure"."""
 
     name = "surface_tension_laplace_pressure"
     citation = "Laplace pressure jump p = sigma kappa as the free-surface Dirichlet value of the ISPH PPE"
-    kernel_names = ("compute_normals", "compute_surface_curvature", "smooth_surface_pressure")
+    kernel_names = ("compute_normals", "compute_wide_normals", "compute_surface_curvature", "smooth_surface_pressure")
 
     @classmethod
     def enabled(cls, spec) -> bool:
         return spec.physics.surface_tension > 0.0 and spec.physics.surface_tension_model == "laplace_pressure"
 
+    @classmethod
+    def kernels_for(cls, spec) -> tuple[str, ...]:
+        if spec.numerics.curvature_estimator == "wide_normal":
+            return cls.kernel_names
+        return tuple(k for k in cls.kernel_names if k != "compute_wide_normals")
+
     def __init__(self, model):
         super().__init__(model)
+        spec = model.spec
+        self.wide = spec.numerics.curvature_estimator == "wide_normal"
+        self.wide_support = ck.WIDE_SUPPORT_RATIO * spec.support_radius
+        self.wide_norm = cubic_norm(self.wide_support, spec.dimension)
         self.normals = None
+        self.wide_normals = None
         self.surface_pressure = None
 
     def prepare(self, ctx: StepContext) -> None:
@@ -48,15 +62,26 @@ class SurfaceTensionLaplacePressure(Term):
             self.normals = wp.zeros(n, dtype=wp.vec3, device=m.device)
             self.surface_pressure = wp.zeros(n, dtype=float, device=m.device)
             self.raw_pressure = wp.zeros(n, dtype=float, device=m.device)
+            if self.wide:
+                self.wide_normals = wp.zeros(n, dtype=wp.vec3, device=m.device)
         nb = ctx.neighbors
+        lists = [nb.start, nb.count, nb.index]
         ctx.launch(
             stk.compute_normals,
             n,
-            [ctx.state.particle_x, ctx.buffers["density"], nb.start, nb.count, nb.index, m.params],
+            [ctx.state.particle_x, ctx.buffers["density"], *lists, m.params],
             [self.normals],
         )
         ctx.buffers["normal"] = self.normals
         ctx.buffers["surface_pressure"] = self.surface_pressure
+        if self.wide:
+            common = [ctx.state.particle_x, ctx.buffers["free_surface"], *lists, m.params, self.wide_support]
+            if isinstance(nb.grid, CellGrid):
+                kernel, inputs = ck.compute_wide_normals_cells, [*common, self.wide_norm, *nb.grid.query_args()]
+            else:
+                kernel, inputs = ck.compute_wide_normals, [nb.grid.id, *common, self.wide_norm]
+            ctx.launch(kernel, n, inputs, [self.wide_normals])
+            ctx.buffers["wide_normal"] = self.wide_normals
 
     def apply(self, ctx: StepContext) -> None:
         """No body force: the curvature (after any wetting term set contact-line normals) becomes the
@@ -66,16 +91,18 @@ class SurfaceTensionLaplacePressure(Term):
         nb = ctx.neighbors
         lists = [nb.start, nb.count, nb.index]
         ctx.launch(
-            stk.compute_surface_curvature,
+            ck.compute_surface_curvature,
             n,
             [
                 ctx.state.particle_x,
                 self.normals,
+                self.wide_normals if self.wide else self.normals,  # not read without the wide normals
                 ctx.buffers["free_surface"],
                 *lists,
                 m.params,
                 0.5,
                 m.spec.physics.surface_tension,
+                int(self.wide),
             ],
             [self.raw_pressure],
         )

@@ -63,12 +63,15 @@ class ContactForceBreinlinger2013(Term):
             [ctx.state.particle_x, normals, m.wall_normal, m.wall_depth, *lists, m.params],
             [self.contact_wall, self.contact_tangent, ctx.buffers["free_surface"]],
         )
-        ctx.launch(
-            wk.apply_contact_angle_normals,
-            n,
-            [self.contact_wall, self.contact_tangent, m.wall_normal, m.wall_solid, self.cosines],
-            [normals],
-        )
+        # the theta_eq normal on the contact line, in the wide normals too where the curvature reads those
+        for field in (normals, ctx.buffers.get("wide_normal")):
+            if field is not None:
+                ctx.launch(
+                    wk.apply_contact_angle_normals,
+                    n,
+                    [self.contact_wall, self.contact_tangent, m.wall_normal, m.wall_solid, self.cosines],
+                    [field],
+                )
 
     def apply(self, ctx: StepContext) -> None:
         m = self.model

@@ -1,0 +1,224 @@
+"""Free-surface curvature of the Laplace-pressure model (p = sigma kappa on the free surface).
+
+``numerics.curvature_estimator = "wide_normal"`` (the default):
+
+1. ``compute_wide_normals``: a smooth unit normal n_i = -grad c / |grad c| of the colour function
+   c = sum_j V W(r_ij, H) of the liquid with the wide support H = WIDE_SUPPORT_RATIO h, for every fluid
+   particle on or next to the free surface (a free-surface particle, or one with a free-surface neighbour).
+   With support h the colour gradient is noise one support deep; with 2h the normal field is defined and
+   smooth over the whole neighbourhood of a surface particle.
+2. ``compute_surface_curvature``: at each free-surface particle the divergence of that field by the
+   renormalised (first-order consistent) SPH gradient over the fluid neighbours,
+
+       kappa = tr(G L),  G = sum_j V (n_j - n_i) (x) grad W_ij,  L = (sum_j V (x_j - x_i) (x) grad W_ij)^-1,
+
+   which is exact for a linear field even on the one-sided neighbourhood of a surface particle.  Exact for
+   linear fields, it returns the curvature of the level set through the neighbourhood's kernel-weighted
+   centroid, o = sum_j W_ij (x_j - x_i).n_i / sum_j W_ij below the particle (o < 0); the level set through
+   x_i has kappa_i = kappa / (1 - kappa o / (d - 1)), and the surface, a depth
+   delta = dx / 2 + max(0, max_j (x_j - x_i).n_i) further out (half a spacing beyond the outermost liquid
+   along n), kappa_s = kappa_i / (1 + kappa_i delta / (d - 1)) (concentric level sets, (d - 1) / r).
+   Where L does not exist (|det| < DET_MIN: a sheet one or two particles thick, a lone particle) it falls
+   back to the surface-layer estimate below.
+
+``"surface_layer"`` (the estimator before session 7): kappa = (d - 1) sum_j V (n_j - n_i).grad W_ij /
+sum_j V (x_j - x_i).grad W_ij over the neighbours of the surface layer (|n| > threshold), with the support-h
+normals of ``compute_normals``.  Its rows disagree (outer / middle / inner row 1.47 / 1.03 / 0.44 of the
+exact curvature on a relaxed 2D drop at R/dx = 20) and its mean drifts with resolution (Laplace pressure
+1.043 / 0.967 / 0.929 at R/dx = 20 / 30 / 40).
+
+Both estimators take fluid neighbours only (a wall is handled by the wetting terms).
+"""
+
+import warp as wp
+
+from .cell_grid import cell_slot, query_start, query_stop
+from .params import SphParams
+from .sph_kernels import cubic_grad, cubic_w
+
+wp.set_module_options({"enable_backward": False})
+
+WIDE_SUPPORT_RATIO = 2.0  # H / h of the colour function behind the normals (1.5 is noisier: 2D R/dx 20 std x1.3)
+DET_MIN = 0.02  # smallest |det L^-1| renormalised (a half space gives 0.25 in 2D, 0.125 in 3D; a sheet ~0)
+
+
+@wp.func
+def near_free_surface(
+    i: int,
+    particle_free_surface: wp.array(dtype=wp.int32),
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    params: SphParams,
+):
+    """Whether fluid particle i is free surface or has a free-surface fluid neighbour."""
+    if particle_free_surface[i] != 0:
+        return True
+    start = neighbor_start[i]
+    for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
+        j = neighbor_index[k]
+        if j < params.fluid_count:
+            if particle_free_surface[j] != 0:
+                return True
+    return False
+
+
+@wp.func
+def unit_or_zero(v: wp.vec3):
+    length = wp.length(v)
+    if length > 1.0e-30:
+        return v / length
+    return wp.vec3(0.0)
+
+
+@wp.kernel
+def compute_wide_normals(
+    grid: wp.uint64,
+    particle_x: wp.array(dtype=wp.vec3),
+    particle_free_surface: wp.array(dtype=wp.int32),
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    params: SphParams,
+    wide: float,
+    wide_norm: float,
+    # outputs
+    wide_normal: wp.array(dtype=wp.vec3),
+):
+    # the wp.HashGrid form (the grid holds every particle, fluid and wall)
+    i = wp.tid()
+    wide_normal[i] = wp.vec3(0.0)
+    if not near_free_surface(i, particle_free_surface, neighbor_start, neighbor_count, neighbor_index, params):
+        return
+    xi = particle_x[i]
+    grad_c = wp.vec3(0.0)
+    query = wp.hash_grid_query(grid, xi, wide)
+    j = int(0)
+    while wp.hash_grid_query_next(query, j):
+        if j < params.fluid_count and j != i:
+            rij = xi - particle_x[j]
+            r = wp.length(rij)
+            if r < wide:
+                grad_c += cubic_grad(rij, r, wide, wide_norm)
+    wide_normal[i] = unit_or_zero(-grad_c)
+
+
+@wp.kernel
+def compute_wide_normals_cells(
+    particle_x: wp.array(dtype=wp.vec3),
+    particle_free_surface: wp.array(dtype=wp.int32),
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    params: SphParams,
+    wide: float,
+    wide_norm: float,
+    cell_width_inv: float,
+    dims: wp.vec3i,
+    cell_start: wp.array(dtype=wp.int32),
+    cell_count: wp.array(dtype=wp.int32),
+    cell_points: wp.array(dtype=wp.int32),
+    # outputs
+    wide_normal: wp.array(dtype=wp.vec3),
+):
+    # the CellGrid form (a CUDA frame loop), the same sum in the same order as compute_wide_normals
+    i = wp.tid()
+    wide_normal[i] = wp.vec3(0.0)
+    if not near_free_surface(i, particle_free_surface, neighbor_start, neighbor_count, neighbor_index, params):
+        return
+    xi = particle_x[i]
+    grad_c = wp.vec3(0.0)
+    lo = query_start(xi, wide, cell_width_inv)
+    hi = query_stop(xi, wide, cell_width_inv, dims, lo)
+    for cz in range(lo[2], hi[2] + 1):
+        for cy in range(lo[1], hi[1] + 1):
+            for cx in range(lo[0], hi[0] + 1):
+                s = cell_slot(cx, cy, cz, dims)
+                first = cell_start[s]
+                for m in range(first, first + cell_count[s]):
+                    j = cell_points[m]
+                    if j < params.fluid_count and j != i:
+                        rij = xi - particle_x[j]
+                        r = wp.length(rij)
+                        if r < wide:
+                            grad_c += cubic_grad(rij, r, wide, wide_norm)
+    wide_normal[i] = unit_or_zero(-grad_c)
+
+
+@wp.kernel
+def compute_surface_curvature(
+    particle_x: wp.array(dtype=wp.vec3),
+    particle_normal: wp.array(dtype=wp.vec3),
+    wide_normal: wp.array(dtype=wp.vec3),
+    particle_free_surface: wp.array(dtype=wp.int32),
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    params: SphParams,
+    normal_threshold: float,
+    sigma: float,
+    use_wide: int,
+    # outputs
+    surface_pressure: wp.array(dtype=float),
+):
+    # surface_pressure = sigma kappa on free-surface particles (0 elsewhere); see the module docstring
+    i = wp.tid()
+    surface_pressure[i] = 0.0
+    if particle_free_surface[i] == 0:
+        return
+    xi = particle_x[i]
+    dim1 = float(params.dimension - 1)
+    # surface-layer sums (the "surface_layer" estimator, and the fallback)
+    ni = particle_normal[i]
+    li = wp.length(ni)
+    layer = li > normal_threshold
+    nhat_i = wp.vec3(0.0)
+    if layer:
+        nhat_i = ni / li
+    div_n = float(0.0)
+    div_x = float(0.0)
+    # renormalised-gradient sums of the wide normals
+    wi = wide_normal[i]
+    moment = wp.mat33(0.0)
+    grad_n = wp.mat33(0.0)
+    offset = float(0.0)
+    weight = float(0.0)
+    outward = float(0.0)
+    start = neighbor_start[i]
+    for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
+        j = neighbor_index[k]
+        if j < params.fluid_count:
+            rij = xi - particle_x[j]
+            r = wp.length(rij)
+            gw = params.volume * cubic_grad(rij, r, params.support, params.kernel_norm)
+            if layer:
+                nj = particle_normal[j]
+                lj = wp.length(nj)
+                if lj > normal_threshold:
+                    div_n += wp.dot(nj / lj - nhat_i, gw)
+                    div_x -= wp.dot(rij, gw)
+            if use_wide != 0:
+                moment += wp.outer(-rij, gw)
+                grad_n += wp.outer(wide_normal[j] - wi, gw)
+                w = cubic_w(r, params.support, params.kernel_norm)
+                along = -wp.dot(rij, wi)
+                offset += w * along
+                weight += w
+                outward = wp.max(outward, along)
+    kappa = float(0.0)
+    have = False
+    if use_wide != 0 and wp.length(wi) > 0.5 and weight > 0.0:
+        if params.dimension == 2:
+            moment[2, 2] = 1.0
+        if wp.abs(wp.determinant(moment)) > DET_MIN:
+            g = grad_n * wp.inverse(moment)
+            kappa = g[0, 0] + g[1, 1] + g[2, 2]
+            kappa = kappa / (1.0 - kappa * (offset / weight) / dim1)  # at x_i, not at the centroid
+            depth = 0.5 * params.spacing + outward
+            kappa = kappa / (1.0 + kappa * depth / dim1)  # at the surface
+            have = True
+    if not have and layer and div_x > 0.1:
+        kappa = dim1 * div_n / div_x
+        have = True
+    if have:
+        surface_pressure[i] = sigma * kappa
