@@ -144,7 +144,7 @@ class NumericsSpec:
     shifting: float = 2.0
     free_surface_threshold: float | None = None
     curvature_weight: float = 1.0
-    curvature_estimator: str = "wide_normal"
+    curvature_estimator: str = "surface_layer"
     zero_virial_cohesion: bool = True
     step_retries: int = 4
     frame_graph: bool = False

@@ -21,7 +21,8 @@ SMALL = ["numerics.particle_spacing=5e-4", "output.frames=1"]
 SIGMA = ["physics.surface_tension=0.072", 'physics.surface_tension_model="laplace_pressure"']
 WETTING = [*SIGMA, 'physics.wetting="contact_force"']
 NO_SOLIDS = "<no solids>"  # the default scene without its plate
-LAPLACE = set(SurfaceTensionLaplacePressure.kernel_names)
+WIDE = {"compute_wide_normals"}  # numerics.curvature_estimator = "wide_normal" only
+LAPLACE = set(SurfaceTensionLaplacePressure.kernel_names) - WIDE
 AKINCI = set(SurfaceTensionAkinci2013.kernel_names) - LAPLACE
 CONTACT = set(ContactForceBreinlinger2013.kernel_names)
 ADHESION = set(AdhesionAkinci2013.kernel_names)
@@ -39,8 +40,14 @@ CASES = {
     "no_shifting": (["numerics.shifting=0.0"], set(), {"apply_shifting"}),
     "jacobi": (['numerics.pressure_solver="jacobi"'], {"solve_jacobi_sweep"}, {"solve_cg_step", "solve_cg_direction"}),
     # sigma = 0: no normals, no cohesion, no curvature, no triple line
-    "sigma_zero": ([], {"integrate_positions"}, LAPLACE | AKINCI | CONTACT | ADHESION),
-    "laplace_no_wetting": (SIGMA, LAPLACE, AKINCI | CONTACT | ADHESION),
+    "sigma_zero": ([], {"integrate_positions"}, LAPLACE | AKINCI | CONTACT | ADHESION | WIDE),
+    "laplace_no_wetting": (SIGMA, LAPLACE, AKINCI | CONTACT | ADHESION | WIDE),
+    "wide_normal": ([*SIGMA, 'numerics.curvature_estimator="wide_normal"'], LAPLACE | WIDE, AKINCI | CONTACT),
+    "wide_normal_contact_force": (
+        [*WETTING, 'numerics.curvature_estimator="wide_normal"'],
+        LAPLACE | WIDE | CONTACT,
+        AKINCI,
+    ),
     # Akinci adhesion: only where a solid asks for it, with or without a wetting model
     "adhesion": ([*SIGMA, "solid.0.adhesion=0.5"], LAPLACE | ADHESION, AKINCI | CONTACT),
     "laplace_wetting": (WETTING, LAPLACE | CONTACT, AKINCI | IMAGES),

@@ -23,6 +23,9 @@ SHEET = [
     "numerics.support_ratio=2.5",
     f"numerics.particle_spacing={DX}",
     "numerics.step_retries=0",  # no retry may hide a blow-up
+    # the jet (and its clump) of the estimator this blow-up was found with; the wide-normal curvature's sheet
+    # retracts more slowly (peak 0.86 m/s by step 160) and forms no clump yet
+    'numerics.curvature_estimator="surface_layer"',
     f"fluid.0.lower=[{-SIDE / 2}, {-THICKNESS / 2}, {-SIDE / 2}]",
     f"fluid.0.upper=[{SIDE / 2}, {THICKNESS / 2}, {SIDE / 2}]",
 ]

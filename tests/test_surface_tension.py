@@ -61,8 +61,8 @@ def test_laplace_pressure_2d():
     ref = sigma / _volume_radius(sim)
     ratio = np.mean(samples) / ref
     print(f"Laplace 2D R/dx=20: core pressure / (sigma/R) = {ratio:.4f}, Ca = {np.mean(ca):.2e}")
-    assert ratio == pytest.approx(1.0, abs=0.05)
-    assert np.mean(ca) < 1e-2  # spurious currents
+    assert ratio == pytest.approx(1.0, abs=0.05)  # measured 0.997 (wide-normal curvature)
+    assert np.mean(ca) < 2e-3  # spurious currents: measured 3.6e-4 (4.5e-3 with the surface-layer estimator)
 
 
 def test_square_relaxes_to_circle_2d():
@@ -108,12 +108,23 @@ def oscillation_period(overrides=(), periods: float = 1.5):
     return (2 * math.pi / w) / period, g, 4 * spec.physics.viscosity / rho / R**2
 
 
-def test_oscillating_drop_2d_regression():
-    """Guards the n = 2 oscillation at R/dx = 20: the period is measured 7-13% longer than Rayleigh's
-    (sigma_eff = 0.79 sigma, the 5% goal is not met yet) and the mode must decay, not grow."""
+def test_oscillating_drop_2d_period_and_effective_sigma():
+    """physics.md §5.2 at R/dx = 20 with the wide-normal curvature (laplace_2d.toml): the n = 2 period within
+    5% of Rayleigh's, so sigma_eff = sigma (T_R / T)^2 within 10%, and the mode decays (measured: T/T_R 0.995,
+    sigma_eff 1.009 sigma, damping 1.79/s against Lamb's 1.60/s)."""
     ratio, damping, lamb = oscillation_period()
     print(f"oscillation 2D: T/T_Rayleigh = {ratio:.4f}, damping {damping:.2f}/s vs Lamb {lamb:.2f}/s")
-    assert ratio == pytest.approx(1.0, abs=0.2)
+    assert ratio == pytest.approx(1.0, abs=0.05)
+    assert ratio**-2 == pytest.approx(1.0, abs=0.10)
+    assert 0.0 < damping < 3.0 * lamb
+
+
+def test_oscillating_drop_2d_surface_layer_regression():
+    """The estimator before session 7 (numerics.curvature_estimator = "surface_layer") stays available: its
+    period is 7% long at R/dx = 20 (measured 1.072), and its mode must decay."""
+    ratio, damping, _ = oscillation_period(['numerics.curvature_estimator="surface_layer"'])
+    print(f"oscillation 2D, surface layer: T/T_Rayleigh = {ratio:.4f}, damping {damping:.2f}/s")
+    assert ratio == pytest.approx(1.07, abs=0.03)
     assert damping > 0.0
 
 

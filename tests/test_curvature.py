@@ -1,0 +1,165 @@
+"""The wide-normal curvature estimator (kernels/curvature.py): the kernels against a float64 numpy twin on a
+relaxed lattice drop, and the 3D Laplace pressure it gives (physics.md §5.1) on the CPU."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import load_scene
+from scipy.spatial import cKDTree
+
+from dropsph_warp import Simulation
+from dropsph_warp.kernels.curvature import DET_MIN, WIDE_SUPPORT_RATIO
+from dropsph_warp.kernels.sph_kernels import cubic_dw_host, cubic_w_host
+
+
+def _pairs(x: np.ndarray, radius: float):
+    i, j = cKDTree(x).query_pairs(radius, output_type="ndarray").T
+    i, j = np.r_[i, j], np.r_[j, i]
+    d = x[i] - x[j]
+    return i, j, d, np.linalg.norm(d, axis=1)
+
+
+def curvature_twin(x, fs, normals, dx, h, volume, dim, threshold=0.5):
+    """kappa of every free-surface particle by the formulas of kernels/curvature.py, in float64 (x: fluid
+    positions [m], fs: free-surface flags, normals: the support-h colour normals of compute_normals)."""
+    n = len(x)
+    wide = WIDE_SUPPORT_RATIO * h
+    i, j, d, r = _pairs(x, h)
+    near = fs.copy()
+    np.logical_or.at(near, i, fs[j])
+    # wide normals: -grad c with support 2h, for particles on or next to the surface
+    wi, wj, wd, wr = _pairs(x, wide)
+    grad_c = np.zeros((n, 3))
+    for a in range(3):
+        grad_c[:, a] = np.bincount(wi, weights=cubic_dw_host(wr, wide, dim) / wr * wd[:, a], minlength=n)
+    length = np.linalg.norm(grad_c, axis=1)
+    nhat = np.where(near[:, None] & (length[:, None] > 1e-30), -grad_c / np.maximum(length, 1e-300)[:, None], 0.0)
+    gw = volume * (cubic_dw_host(r, h, dim) / r)[:, None] * d  # grad_i W_ij, d = x_i - x_j
+    moment = np.einsum("ka,kb->kab", -d, gw)
+    grad_n = np.einsum("ka,kb->kab", nhat[j] - nhat[i], gw)
+    m = np.zeros((n, 3, 3))
+    g = np.zeros((n, 3, 3))
+    np.add.at(m, i, moment)
+    np.add.at(g, i, grad_n)
+    w = cubic_w_host(r, h, dim)
+    along = np.einsum("ka,ka->k", -d, nhat[i])
+    weight = np.bincount(i, weights=w, minlength=n)
+    offset = np.bincount(i, weights=w * along, minlength=n)
+    outward = np.zeros(n)
+    np.maximum.at(outward, i, along)
+    if dim == 2:
+        m[:, 2, 2] = 1.0
+    # the surface-layer fallback
+    ln = np.linalg.norm(normals, axis=1)
+    layer = ln > threshold
+    unit = normals / np.maximum(ln, 1e-300)[:, None]
+    both = layer[i] & layer[j]
+    div_n = np.bincount(i[both], weights=np.einsum("ka,ka->k", unit[j] - unit[i], gw)[both], minlength=n)
+    div_x = np.bincount(i[both], weights=-np.einsum("ka,ka->k", d, gw)[both], minlength=n)
+    kappa = np.full(n, np.nan)
+    dim1 = dim - 1.0
+    for k in np.nonzero(fs)[0]:
+        if np.linalg.norm(nhat[k]) > 0.5 and weight[k] > 0 and abs(np.linalg.det(m[k])) > DET_MIN:
+            kap = np.trace(g[k] @ np.linalg.inv(m[k]))
+            kap = kap / (1.0 - kap * (offset[k] / weight[k]) / dim1)
+            kappa[k] = kap / (1.0 + kap * (0.5 * dx + outward[k]) / dim1)
+        elif layer[k] and div_x[k] > 0.1:
+            kappa[k] = dim1 * div_n[k] / div_x[k]
+    return kappa
+
+
+def _relaxed_drop(*overrides: str) -> Simulation:
+    sim = Simulation(load_scene("laplace_2d.toml", "numerics.particle_spacing=5e-4", *overrides), "cpu")
+    sim.advance(0.01)  # the lattice disk relaxes its corners
+    sim.step(dt=1.0e-9)  # the curvature of the positions now held (they move by ~1e-15 m in this step)
+    return sim
+
+
+def test_wide_normal_curvature_matches_numpy_twin():
+    sim = _relaxed_drop()
+    term = next(t for t in sim.solver.terms if t.name == "surface_tension_laplace_pressure")
+    assert term.wide
+    x = sim.positions().astype(np.float64)
+    fs = sim.free_surface()
+    spec, params = sim.spec, sim.model.params
+    sigma = spec.physics.surface_tension
+    kappa = curvature_twin(
+        x,
+        fs,
+        term.normals.numpy().astype(np.float64),
+        spec.numerics.particle_spacing,
+        spec.support_radius,
+        params.volume,
+        spec.dimension,
+    )
+    got = term.raw_pressure.numpy() / sigma
+    assert fs.sum() > 40 and np.isfinite(kappa[fs]).all()
+    radius = math.sqrt(sim.fluid_count * spec.numerics.particle_spacing**2 / math.pi)
+    err = np.abs(got[fs] - kappa[fs]) * radius
+    print(
+        f"wide-normal curvature vs twin: max |d kappa| R = {err.max():.2e}, "
+        f"mean kappa R = {kappa[fs].mean() * radius:.3f}"
+    )
+    assert err.max() < 1e-3
+    assert np.all(got[~fs] == 0.0)
+    assert kappa[fs].mean() * radius == pytest.approx(1.0, abs=0.1)  # R/dx = 10: one particle's estimate
+
+
+def test_surface_layer_estimator_is_the_fallback_twin():
+    """With curvature_estimator = "surface_layer" the same kernel returns the layer estimate everywhere."""
+    sim = _relaxed_drop('numerics.curvature_estimator="surface_layer"')
+    term = next(t for t in sim.solver.terms if t.name == "surface_tension_laplace_pressure")
+    assert not term.wide and term.wide_normals is None
+    x = sim.positions().astype(np.float64)
+    fs = sim.free_surface()
+    spec, params = sim.spec, sim.model.params
+    normals = term.normals.numpy().astype(np.float64)
+    h, dim = spec.support_radius, spec.dimension
+    i, j, d, r = _pairs(x, h)
+    gw = params.volume * (cubic_dw_host(r, h, dim) / r)[:, None] * d
+    ln = np.linalg.norm(normals, axis=1)
+    layer = ln > 0.5
+    unit = normals / np.maximum(ln, 1e-300)[:, None]
+    both = layer[i] & layer[j]
+    div_n = np.bincount(i[both], weights=np.einsum("ka,ka->k", unit[j] - unit[i], gw)[both], minlength=len(x))
+    div_x = np.bincount(i[both], weights=-np.einsum("ka,ka->k", d, gw)[both], minlength=len(x))
+    ok = fs & layer & (div_x > 0.1)
+    expect = np.where(ok, (dim - 1) * div_n / np.where(ok, div_x, 1.0), 0.0)
+    got = term.raw_pressure.numpy() / spec.physics.surface_tension
+    assert ok.sum() > 40
+    assert np.abs(got - expect).max() * 0.005 < 1e-3  # kappa R, R = 5 mm
+
+
+def test_laplace_pressure_3d_wide_normal():
+    """3D static drop, R/dx = 8, h = 2.5 dx: core pressure within 3% of 2 sigma / R (measured 0.979 here, 0.984
+    in benchmarks.validate_surface_tension; the surface-layer estimator gave 1.113 at this resolution)."""
+    r_over_dx, radius, sigma = 8.0, 0.005, 0.07
+    sim = Simulation(
+        load_scene(
+            "laplace_2d.toml",
+            f"numerics.particle_spacing={radius / r_over_dx}",
+            "numerics.support_ratio=2.5",
+            "scene.dimension=3",
+            "domain.lower=[-0.02, -0.02, -0.02]",
+            "domain.upper=[0.02, 0.02, 0.02]",
+            "physics.gravity=[0.0, 0.0, 0.0]",
+            "fluid.0.center=[0.0, 0.0, 0.0]",
+        ),
+        "cpu",
+    )
+    tau = math.sqrt(sim.spec.physics.density * radius**3 / sigma)
+    dx = sim.spec.numerics.particle_spacing
+    volume_radius = (3 * sim.fluid_count * dx**3 / (4 * math.pi)) ** (1 / 3)
+    samples = []
+    while sim.time < 1.2 * tau:
+        sim.advance(0.1 * tau)
+        if sim.time > 0.6 * tau:
+            x, p, fs = sim.positions(), sim.pressure(), sim.free_surface()
+            dist, _ = cKDTree(x[fs]).query(x)
+            samples.append(p[dist > sim.spec.support_radius].mean())
+    ratio = np.mean(samples) / (2 * sigma / volume_radius)
+    print(f"Laplace 3D R/dx=8, wide normal: p_core / (2 sigma / R) = {ratio:.4f}")
+    assert ratio == pytest.approx(1.0, abs=0.03)
