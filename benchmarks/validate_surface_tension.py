@@ -75,6 +75,7 @@ def laplace(dim, r_over_dx, model, device, extra):
             cas.append(mu * np.linalg.norm(sim.velocities(), axis=1).max() / SIGMA)
     return {
         "case": "laplace",
+        "curvature_estimator": sim.spec.numerics.curvature_estimator,
         "dim": dim,
         "R_over_dx": r_over_dx,
         "particles": sim.fluid_count,
@@ -119,6 +120,7 @@ def oscillation(dim, r_over_dx, model, device, extra, periods=1.5):
     lamb = (4.0 if dim == 2 else 5.0) * nu / RADIUS**2
     return {
         "case": "oscillation",
+        "curvature_estimator": sim.spec.numerics.curvature_estimator,
         "dim": dim,
         "R_over_dx": r_over_dx,
         "particles": sim.fluid_count,
@@ -156,6 +158,7 @@ def main(argv=None) -> int:
             rows,
             [
                 "case",
+                "curvature_estimator",
                 "dim",
                 "R_over_dx",
                 "particles",
