@@ -97,7 +97,7 @@ def scene_overrides(theta_eq: float, theta0: float, dimension: int, r_over_dx: f
     return common
 
 
-def sessile_spec(theta_eq: float, theta0: float, dimension: int, r_over_dx: float, wetting: str):
+def sessile_spec(theta_eq: float, theta0: float, dimension: int, r_over_dx: float, wetting: str, extra_overrides=()):
     """The scene: sessile_2d.toml / droplet_on_plate.toml (3D) with the starting shape as its [[fluid]]."""
     from dropsph_warp.scene_parser import parse_scene_text
 
@@ -107,11 +107,11 @@ def sessile_spec(theta_eq: float, theta0: float, dimension: int, r_over_dx: floa
     solids = rest[rest.index("[[solid]]") :]
     block, extra = start_block(theta0, dimension, R0 / r_over_dx)
     text = f'{head}[[fluid]]\nname = "drop"\n{block}\n{solids}'
-    overrides = [*scene_overrides(theta_eq, theta0, dimension, r_over_dx, wetting), *extra]
+    overrides = [*scene_overrides(theta_eq, theta0, dimension, r_over_dx, wetting), *extra, *extra_overrides]
     return parse_scene_text(text, f"{path.name} (sessile start theta0 = {theta0:g})", overrides)
 
 
-def sessile(theta_eq, theta0, dimension, r_over_dx, wetting, device, duration_tc=9.0, samples=24) -> dict:
+def sessile(theta_eq, theta0, dimension, r_over_dx, wetting, device, duration_tc=9.0, samples=24, extra=()) -> dict:
     """One relaxation: the time-averaged angle and cap geometry against the spherical-cap reference."""
     if theta0 < BOX_BELOW:
         theta0 = box_start_angle(theta0, dimension, R0 / r_over_dx)
@@ -123,7 +123,7 @@ def sessile(theta_eq, theta0, dimension, r_over_dx, wetting, device, duration_tc
         spherical_cap_reference,
     )
 
-    sim = Simulation(sessile_spec(theta_eq, theta0, dimension, r_over_dx, wetting), device)
+    sim = Simulation(sessile_spec(theta_eq, theta0, dimension, r_over_dx, wetting, extra), device)
     dx, h = sim.spec.numerics.particle_spacing, sim.spec.support_radius
     tau = math.sqrt(DENSITY * R0**3 / SIGMA)
     wall_p, wall_n = (0.0, 0.0, 0.0), (0.0, 1.0, 0.0)
@@ -213,6 +213,7 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=9.0, help="capillary times tau_c per run")
     ap.add_argument("--cases", nargs="+", default=None, help="theta_eq:theta_start pairs (default: all ten)")
     ap.add_argument("--tag", default=None, help="results file suffix (default: the device kind)")
+    ap.add_argument("--set", dest="extra", action="append", default=[], help="extra scene override KEY=VALUE")
     args = ap.parse_args(argv)
     import warp as wp
 
@@ -224,7 +225,7 @@ def main(argv=None) -> int:
     for dim in args.dim:
         for r_over_dx in args.r_over_dx:
             for theta_eq, theta0 in cases:
-                row = sessile(theta_eq, theta0, dim, r_over_dx, args.wetting, device, args.duration)
+                row = sessile(theta_eq, theta0, dim, r_over_dx, args.wetting, device, args.duration, extra=args.extra)
                 rows.append(row)
                 print(
                     f"{dim}D R0/dx={r_over_dx:g} theta_eq={theta_eq:g} from {theta0:g}: fit {row['theta_fit']:.1f} "
