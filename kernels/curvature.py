@@ -38,8 +38,25 @@ from .sph_kernels import cubic_grad, cubic_w
 
 wp.set_module_options({"enable_backward": False})
 
+SMALL_RADIUS = (
+    0.6  # kappa_layer h / (d - 1) above this (a rim, a thin sheet: radius < h / 0.6) takes the layer estimate
+)
+WIDE_MIN_FRACTION = 0.5  # |grad c| below this fraction of a flat surface's: a sheet thinner than ~2h, fall back
 WIDE_SUPPORT_RATIO = 2.0  # H / h of the colour function behind the normals (1.5 is noisier: 2D R/dx 20 std x1.3)
 DET_MIN = 0.02  # smallest |det L^-1| renormalised (a half space gives 0.25 in 2D, 0.125 in 3D; a sheet ~0)
+
+
+def flat_surface_gradient(support: float, dimension: int) -> float:
+    """|grad c| [1/m] on the surface of a half-space of liquid, c = sum V W(r, support): the kernel's integral over
+    the surface plane (numpy, at start-up)."""
+    import numpy as np
+
+    from .sph_kernels import cubic_w_host
+
+    s = np.linspace(0.0, support, 4001)
+    w = cubic_w_host(s, support, dimension)
+    integrand = 2.0 * w if dimension == 2 else 2.0 * np.pi * s * w
+    return float(np.sum(0.5 * (integrand[1:] + integrand[:-1]) * np.diff(s)))
 
 
 @wp.func
@@ -99,8 +116,8 @@ def compute_wide_normals(
             rij = xi - particle_x[j]
             r = wp.length(rij)
             if r < wide:
-                grad_c += cubic_grad(rij, r, wide, wide_norm)
-    wide_normal[i] = unit_or_zero(-grad_c)
+                grad_c += params.volume * cubic_grad(rij, r, wide, wide_norm)
+    wide_normal[i] = -grad_c
 
 
 @wp.kernel
@@ -141,8 +158,8 @@ def compute_wide_normals_cells(
                         rij = xi - particle_x[j]
                         r = wp.length(rij)
                         if r < wide:
-                            grad_c += cubic_grad(rij, r, wide, wide_norm)
-    wide_normal[i] = unit_or_zero(-grad_c)
+                            grad_c += params.volume * cubic_grad(rij, r, wide, wide_norm)
+    wide_normal[i] = -grad_c
 
 
 @wp.kernel
@@ -158,6 +175,7 @@ def compute_surface_curvature(
     normal_threshold: float,
     sigma: float,
     use_wide: int,
+    wide_min: float,
     # outputs
     surface_pressure: wp.array(dtype=float),
 ):
@@ -177,8 +195,9 @@ def compute_surface_curvature(
         nhat_i = ni / li
     div_n = float(0.0)
     div_x = float(0.0)
-    # renormalised-gradient sums of the wide normals
-    wi = wide_normal[i]
+    # renormalised-gradient sums of the wide normals (stored as -grad c: |grad c| tells a sheet thinner than 2h)
+    wide_ok = use_wide != 0 and wp.length(wide_normal[i]) > wide_min
+    wi = unit_or_zero(wide_normal[i])
     moment = wp.mat33(0.0)
     grad_n = wp.mat33(0.0)
     offset = float(0.0)
@@ -197,9 +216,10 @@ def compute_surface_curvature(
                 if lj > normal_threshold:
                     div_n += wp.dot(nj / lj - nhat_i, gw)
                     div_x -= wp.dot(rij, gw)
-            if use_wide != 0:
+            wj = unit_or_zero(wide_normal[j])
+            if wide_ok and wp.dot(wj, wi) > 0.0:  # this side of the liquid: not the far face of a thin sheet
                 moment += wp.outer(-rij, gw)
-                grad_n += wp.outer(wide_normal[j] - wi, gw)
+                grad_n += wp.outer(wj - wi, gw)
                 w = cubic_w(r, params.support, params.kernel_norm)
                 along = -wp.dot(rij, wi)
                 offset += w * along
@@ -207,7 +227,11 @@ def compute_surface_curvature(
                 outward = wp.max(outward, along)
     kappa = float(0.0)
     have = False
-    if use_wide != 0 and wp.length(wi) > 0.5 and weight > 0.0:
+    if wide_ok and layer and div_x > 0.1:
+        # a feature smaller than the wide support (a sheet's rim): the layer estimate resolves it, 2h does not
+        if div_n / div_x * params.support > SMALL_RADIUS:
+            wide_ok = False
+    if wide_ok and weight > 0.0:
         if params.dimension == 2:
             moment[2, 2] = 1.0
         if wp.abs(wp.determinant(moment)) > DET_MIN:

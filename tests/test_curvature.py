@@ -11,7 +11,13 @@ from conftest import load_scene
 from scipy.spatial import cKDTree
 
 from dropsph_warp import Simulation
-from dropsph_warp.kernels.curvature import DET_MIN, WIDE_SUPPORT_RATIO
+from dropsph_warp.kernels.curvature import (
+    DET_MIN,
+    SMALL_RADIUS,
+    WIDE_MIN_FRACTION,
+    WIDE_SUPPORT_RATIO,
+    flat_surface_gradient,
+)
 from dropsph_warp.kernels.sph_kernels import cubic_dw_host, cubic_w_host
 
 
@@ -35,21 +41,24 @@ def curvature_twin(x, fs, normals, dx, h, volume, dim, threshold=0.5):
     grad_c = np.zeros((n, 3))
     for a in range(3):
         grad_c[:, a] = np.bincount(wi, weights=cubic_dw_host(wr, wide, dim) / wr * wd[:, a], minlength=n)
-    length = np.linalg.norm(grad_c, axis=1)
+    grad_c *= volume
+    length = np.where(near, np.linalg.norm(grad_c, axis=1), 0.0)
     nhat = np.where(near[:, None] & (length[:, None] > 1e-30), -grad_c / np.maximum(length, 1e-300)[:, None], 0.0)
+    wide_ok = length > WIDE_MIN_FRACTION * flat_surface_gradient(wide, dim)
     gw = volume * (cubic_dw_host(r, h, dim) / r)[:, None] * d  # grad_i W_ij, d = x_i - x_j
-    moment = np.einsum("ka,kb->kab", -d, gw)
-    grad_n = np.einsum("ka,kb->kab", nhat[j] - nhat[i], gw)
+    side = np.einsum("ka,ka->k", nhat[j], nhat[i]) > 0.0  # this side of the liquid
+    moment = np.einsum("ka,kb->kab", -d, gw) * side[:, None, None]
+    grad_n = np.einsum("ka,kb->kab", nhat[j] - nhat[i], gw) * side[:, None, None]
     m = np.zeros((n, 3, 3))
     g = np.zeros((n, 3, 3))
     np.add.at(m, i, moment)
     np.add.at(g, i, grad_n)
-    w = cubic_w_host(r, h, dim)
+    w = cubic_w_host(r, h, dim) * side
     along = np.einsum("ka,ka->k", -d, nhat[i])
     weight = np.bincount(i, weights=w, minlength=n)
     offset = np.bincount(i, weights=w * along, minlength=n)
     outward = np.zeros(n)
-    np.maximum.at(outward, i, along)
+    np.maximum.at(outward, i[side], along[side])
     if dim == 2:
         m[:, 2, 2] = 1.0
     # the surface-layer fallback
@@ -62,13 +71,16 @@ def curvature_twin(x, fs, normals, dx, h, volume, dim, threshold=0.5):
     kappa = np.full(n, np.nan)
     dim1 = dim - 1.0
     for k in np.nonzero(fs)[0]:
-        if np.linalg.norm(nhat[k]) > 0.5 and weight[k] > 0 and abs(np.linalg.det(m[k])) > DET_MIN:
+        ok = wide_ok[k]
+        if ok and layer[k] and div_x[k] > 0.1 and div_n[k] / div_x[k] * h > SMALL_RADIUS:
+            ok = False  # a feature smaller than the wide support: the layer estimate
+        if ok and weight[k] > 0 and abs(np.linalg.det(m[k])) > DET_MIN:
             kap = np.trace(g[k] @ np.linalg.inv(m[k]))
             kap = kap / (1.0 - kap * (offset[k] / weight[k]) / dim1)
             kappa[k] = kap / (1.0 + kap * (0.5 * dx + outward[k]) / dim1)
         elif layer[k] and div_x[k] > 0.1:
             kappa[k] = dim1 * div_n[k] / div_x[k]
-    return kappa
+    return kappa, wide_ok
 
 
 def _relaxed_drop(*overrides: str) -> Simulation:
@@ -86,7 +98,7 @@ def test_wide_normal_curvature_matches_numpy_twin():
     fs = sim.free_surface()
     spec, params = sim.spec, sim.model.params
     sigma = spec.physics.surface_tension
-    kappa = curvature_twin(
+    kappa, wide_ok = curvature_twin(
         x,
         fs,
         term.normals.numpy().astype(np.float64),
@@ -97,6 +109,7 @@ def test_wide_normal_curvature_matches_numpy_twin():
     )
     got = term.raw_pressure.numpy() / sigma
     assert fs.sum() > 40 and np.isfinite(kappa[fs]).all()
+    assert wide_ok[fs].mean() > 0.9  # a drop of R/dx = 10: the wide normals hold almost everywhere
     radius = math.sqrt(sim.fluid_count * spec.numerics.particle_spacing**2 / math.pi)
     err = np.abs(got[fs] - kappa[fs]) * radius
     print(
@@ -163,3 +176,35 @@ def test_laplace_pressure_3d_wide_normal():
     ratio = np.mean(samples) / (2 * sigma / volume_radius)
     print(f"Laplace 3D R/dx=8, wide normal: p_core / (2 sigma / R) = {ratio:.4f}")
     assert ratio == pytest.approx(1.0, abs=0.03)
+
+
+def test_thin_sheet_falls_back_to_the_layer_estimate():
+    """A 2D sheet four particles thick: its rims (radius ~2 dx < h / 0.6) take the surface-layer estimate, its
+    flat faces the wide normals; the kernel equals the twin on both."""
+    dx = 1e-4
+    sim = Simulation(
+        load_scene(
+            "square_relaxation_2d.toml",
+            f"numerics.particle_spacing={dx}",
+            "fluid.0.lower=[-0.0015, -0.0002]",
+            "fluid.0.upper=[0.0015, 0.0002]",
+        ),
+        "cpu",
+    )
+    sim.step(dt=1.0e-9)
+    term = next(t for t in sim.solver.terms if t.name == "surface_tension_laplace_pressure")
+    x = sim.positions().astype(np.float64)
+    fs = sim.free_surface()
+    spec = sim.spec
+    kappa, wide_ok = curvature_twin(
+        x, fs, term.normals.numpy().astype(np.float64), dx, spec.support_radius, sim.model.params.volume, 2
+    )
+    got = term.raw_pressure.numpy() / spec.physics.surface_tension
+    rim = fs & (np.abs(x[:, 0]) > 0.0015 - 3 * dx)
+    face = fs & (np.abs(x[:, 0]) < 0.0015 - 8 * dx)
+    assert rim.sum() >= 8 and face.sum() >= 20
+    assert np.nanmax(np.abs(got[fs] - np.nan_to_num(kappa[fs]))) * dx < 1e-4
+    assert wide_ok[face].all()
+    # the rims read a curvature of order 1 / (2 dx), the faces none
+    assert np.median(np.abs(got[rim])) * dx > 0.1
+    assert np.abs(got[face]).max() * dx < 0.05

@@ -51,6 +51,7 @@ class SurfaceTensionLaplacePressure(Term):
         self.wide = spec.numerics.curvature_estimator == "wide_normal"
         self.wide_support = ck.WIDE_SUPPORT_RATIO * spec.support_radius
         self.wide_norm = cubic_norm(self.wide_support, spec.dimension)
+        self.wide_min = ck.WIDE_MIN_FRACTION * ck.flat_surface_gradient(self.wide_support, spec.dimension)
         self.normals = None
         self.wide_normals = None
         self.surface_pressure = None
@@ -103,6 +104,7 @@ class SurfaceTensionLaplacePressure(Term):
                 0.5,
                 m.spec.physics.surface_tension,
                 int(self.wide),
+                self.wide_min,
             ],
             [self.raw_pressure],
         )
