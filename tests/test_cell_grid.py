@@ -57,10 +57,12 @@ def test_cell_grid_overflow_is_flagged_like_the_hash_grid():
     assert ((count == 0) | (nl.start.numpy() + count <= full // 3)).all() and (count == 0).any()
 
 
+@pytest.mark.parametrize("estimator", ["surface_layer", "wide_normal"])
 @pytest.mark.parametrize("mode", ["loop", "step"])
-def test_frame_loop_on_the_cell_grid_equals_hash_grid_steps(mode):
+def test_frame_loop_on_the_cell_grid_equals_hash_grid_steps(mode, estimator):
     """What a CUDA frame loop runs (run_frame switches to the cell grid there): the whole frame captured with
-    the cell grid inside the loop gives the host-driven hash-grid steps bit for bit (CG, wall images)."""
+    the cell grid inside the loop gives the host-driven hash-grid steps bit for bit (CG, wall images; with the
+    wide-normal curvature also its support-2h query, compute_wide_normals_cells against the HashGrid form)."""
     spec = load_scene(
         "droplet_on_plate.toml",
         "numerics.particle_spacing=5e-4",
@@ -68,6 +70,7 @@ def test_frame_loop_on_the_cell_grid_equals_hash_grid_steps(mode):
         "numerics.step_retries=0",
         "physics.surface_tension=0.072",
         'physics.wetting="contact_angle"',
+        f'numerics.curvature_estimator="{estimator}"',
     )
     eager, graph = Simulation(spec, "cpu"), Simulation(spec, "cpu", graph=True)
     graph.solver.set_cell_grid(True)
