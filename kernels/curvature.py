@@ -1,14 +1,16 @@
 """Free-surface curvature of the Laplace-pressure model (p = sigma kappa on the free surface).
 
-``numerics.curvature_estimator = "wide_normal"`` (the default):
+``numerics.curvature_estimator = "wide_normal"`` (``laplace_2d.toml``, ``square_relaxation_2d.toml``):
 
-1. ``compute_wide_normals``: a smooth unit normal n_i = -grad c / |grad c| of the colour function
+1. ``compute_wide_normals``: -grad c (stored unnormalised: |grad c| tells a thin sheet), whose direction is a
+   smooth unit normal n_i = -grad c / |grad c|, of the colour function
    c = sum_j V W(r_ij, H) of the liquid with the wide support H = WIDE_SUPPORT_RATIO h, for every fluid
    particle on or next to the free surface (a free-surface particle, or one with a free-surface neighbour).
    With support h the colour gradient is noise one support deep; with 2h the normal field is defined and
    smooth over the whole neighbourhood of a surface particle.
 2. ``compute_surface_curvature``: at each free-surface particle the divergence of that field by the
-   renormalised (first-order consistent) SPH gradient over the fluid neighbours,
+   renormalised (first-order consistent) SPH gradient over the fluid neighbours on its side (n_j . n_i > 0:
+   not the far face of a thin sheet),
 
        kappa = tr(G L),  G = sum_j V (n_j - n_i) (x) grad W_ij,  L = (sum_j V (x_j - x_i) (x) grad W_ij)^-1,
 
@@ -18,8 +20,10 @@
    x_i has kappa_i = kappa / (1 - kappa o / (d - 1)), and the surface, a depth
    delta = dx / 2 + max(0, max_j (x_j - x_i).n_i) further out (half a spacing beyond the outermost liquid
    along n), kappa_s = kappa_i / (1 + kappa_i delta / (d - 1)) (concentric level sets, (d - 1) / r).
-   Where L does not exist (|det| < DET_MIN: a sheet one or two particles thick, a lone particle) it falls
-   back to the surface-layer estimate below.
+   It falls back to the surface-layer estimate below where L does not exist (|det| < DET_MIN: a sheet one or
+   two particles thick, a lone particle), where |grad c| is under WIDE_MIN_FRACTION of a flat surface's (a
+   sheet thinner than ~2h), and where the layer estimate reads a radius under h / SMALL_RADIUS (a rim: a
+   support of 2h cannot resolve it).
 
 ``"surface_layer"`` (the estimator before session 7): kappa = (d - 1) sum_j V (n_j - n_i).grad W_ij /
 sum_j V (x_j - x_i).grad W_ij over the neighbours of the surface layer (|n| > threshold), with the support-h
@@ -38,9 +42,8 @@ from .sph_kernels import cubic_grad, cubic_w
 
 wp.set_module_options({"enable_backward": False})
 
-SMALL_RADIUS = (
-    0.6  # kappa_layer h / (d - 1) above this (a rim, a thin sheet: radius < h / 0.6) takes the layer estimate
-)
+# kappa_layer h / (d - 1) above this (a rim, a thin sheet: radius < h / 0.6) takes the layer estimate
+SMALL_RADIUS = 0.6
 WIDE_MIN_FRACTION = 0.5  # |grad c| below this fraction of a flat surface's: a sheet thinner than ~2h, fall back
 WIDE_SUPPORT_RATIO = 2.0  # H / h of the colour function behind the normals (1.5 is noisier: 2D R/dx 20 std x1.3)
 DET_MIN = 0.02  # smallest |det L^-1| renormalised (a half space gives 0.25 in 2D, 0.125 in 3D; a sheet ~0)
@@ -102,7 +105,7 @@ def compute_wide_normals(
     # outputs
     wide_normal: wp.array(dtype=wp.vec3),
 ):
-    # the wp.HashGrid form (the grid holds every particle, fluid and wall)
+    # the wp.HashGrid form (the grid holds every particle, fluid and wall); -grad c with grad c = sum V grad W
     i = wp.tid()
     wide_normal[i] = wp.vec3(0.0)
     if not near_free_surface(i, particle_free_surface, neighbor_start, neighbor_count, neighbor_index, params):
