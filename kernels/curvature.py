@@ -91,6 +91,20 @@ def unit_or_zero(v: wp.vec3):
     return wp.vec3(0.0)
 
 
+@wp.func
+def wide_gradient_term(
+    i: int, j: int, xi: wp.vec3, particle_x: wp.array(dtype=wp.vec3), params: SphParams, wide: float, wide_norm: float
+):
+    """V grad W(x_i - x_j, wide) for a fluid particle j other than i inside the wide support, else 0."""
+    term = wp.vec3(0.0)
+    if j < params.fluid_count and j != i:
+        rij = xi - particle_x[j]
+        r = wp.length(rij)
+        if r < wide:
+            term = params.volume * cubic_grad(rij, r, wide, wide_norm)
+    return term
+
+
 @wp.kernel
 def compute_wide_normals(
     grid: wp.uint64,
@@ -115,11 +129,7 @@ def compute_wide_normals(
     query = wp.hash_grid_query(grid, xi, wide)
     j = int(0)
     while wp.hash_grid_query_next(query, j):
-        if j < params.fluid_count and j != i:
-            rij = xi - particle_x[j]
-            r = wp.length(rij)
-            if r < wide:
-                grad_c += params.volume * cubic_grad(rij, r, wide, wide_norm)
+        grad_c += wide_gradient_term(i, j, xi, particle_x, params, wide, wide_norm)
     wide_normal[i] = -grad_c
 
 
@@ -156,12 +166,7 @@ def compute_wide_normals_cells(
                 s = cell_slot(cx, cy, cz, dims)
                 first = cell_start[s]
                 for m in range(first, first + cell_count[s]):
-                    j = cell_points[m]
-                    if j < params.fluid_count and j != i:
-                        rij = xi - particle_x[j]
-                        r = wp.length(rij)
-                        if r < wide:
-                            grad_c += params.volume * cubic_grad(rij, r, wide, wide_norm)
+                    grad_c += wide_gradient_term(i, cell_points[m], xi, particle_x, params, wide, wide_norm)
     wide_normal[i] = -grad_c
 
 
@@ -219,15 +224,16 @@ def compute_surface_curvature(
                 if lj > normal_threshold:
                     div_n += wp.dot(nj / lj - nhat_i, gw)
                     div_x -= wp.dot(rij, gw)
-            wj = unit_or_zero(wide_normal[j])
-            if wide_ok and wp.dot(wj, wi) > 0.0:  # this side of the liquid: not the far face of a thin sheet
-                moment += wp.outer(-rij, gw)
-                grad_n += wp.outer(wj - wi, gw)
-                w = cubic_w(r, params.support, params.kernel_norm)
-                along = -wp.dot(rij, wi)
-                offset += w * along
-                weight += w
-                outward = wp.max(outward, along)
+            if wide_ok:
+                wj = unit_or_zero(wide_normal[j])
+                if wp.dot(wj, wi) > 0.0:  # this side of the liquid: not the far face of a thin sheet
+                    moment += wp.outer(-rij, gw)
+                    grad_n += wp.outer(wj - wi, gw)
+                    w = cubic_w(r, params.support, params.kernel_norm)
+                    along = -wp.dot(rij, wi)
+                    offset += w * along
+                    weight += w
+                    outward = wp.max(outward, along)
     kappa = float(0.0)
     have = False
     if wide_ok and layer and div_x > 0.1:

@@ -28,6 +28,19 @@ def _pairs(x: np.ndarray, radius: float):
     return i, j, d, np.linalg.norm(d, axis=1)
 
 
+def layer_sums(normals, i, j, d, gw, threshold=0.5):
+    """The surface-layer estimator's sums over the pairs (i, j): (layer flags, sum (n_j - n_i).grad W,
+    sum (x_j - x_i).grad W), over pairs whose both normals exceed ``threshold``."""
+    n = len(normals)
+    ln = np.linalg.norm(normals, axis=1)
+    layer = ln > threshold
+    unit = normals / np.maximum(ln, 1e-300)[:, None]
+    both = layer[i] & layer[j]
+    div_n = np.bincount(i[both], weights=np.einsum("ka,ka->k", unit[j] - unit[i], gw)[both], minlength=n)
+    div_x = np.bincount(i[both], weights=-np.einsum("ka,ka->k", d, gw)[both], minlength=n)
+    return layer, div_n, div_x
+
+
 def curvature_twin(x, fs, normals, dx, h, volume, dim, threshold=0.5):
     """kappa of every free-surface particle by the formulas of kernels/curvature.py, in float64 (x: fluid
     positions [m], fs: free-surface flags, normals: the support-h colour normals of compute_normals)."""
@@ -61,13 +74,7 @@ def curvature_twin(x, fs, normals, dx, h, volume, dim, threshold=0.5):
     np.maximum.at(outward, i[side], along[side])
     if dim == 2:
         m[:, 2, 2] = 1.0
-    # the surface-layer fallback
-    ln = np.linalg.norm(normals, axis=1)
-    layer = ln > threshold
-    unit = normals / np.maximum(ln, 1e-300)[:, None]
-    both = layer[i] & layer[j]
-    div_n = np.bincount(i[both], weights=np.einsum("ka,ka->k", unit[j] - unit[i], gw)[both], minlength=n)
-    div_x = np.bincount(i[both], weights=-np.einsum("ka,ka->k", d, gw)[both], minlength=n)
+    layer, div_n, div_x = layer_sums(normals, i, j, d, gw, threshold)  # the surface-layer fallback
     kappa = np.full(n, np.nan)
     dim1 = dim - 1.0
     for k in np.nonzero(fs)[0]:
@@ -133,12 +140,7 @@ def test_surface_layer_estimator_is_the_fallback_twin():
     h, dim = spec.support_radius, spec.dimension
     i, j, d, r = _pairs(x, h)
     gw = params.volume * (cubic_dw_host(r, h, dim) / r)[:, None] * d
-    ln = np.linalg.norm(normals, axis=1)
-    layer = ln > 0.5
-    unit = normals / np.maximum(ln, 1e-300)[:, None]
-    both = layer[i] & layer[j]
-    div_n = np.bincount(i[both], weights=np.einsum("ka,ka->k", unit[j] - unit[i], gw)[both], minlength=len(x))
-    div_x = np.bincount(i[both], weights=-np.einsum("ka,ka->k", d, gw)[both], minlength=len(x))
+    layer, div_n, div_x = layer_sums(normals, i, j, d, gw)
     ok = fs & layer & (div_x > 0.1)
     expect = np.where(ok, (dim - 1) * div_n / np.where(ok, div_x, 1.0), 0.0)
     got = term.raw_pressure.numpy() / spec.physics.surface_tension
