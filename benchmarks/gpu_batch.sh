@@ -1,0 +1,58 @@
+#!/usr/bin/env bash
+# The GPU studies of the README, in parts that fit one device call each (at most 10 minutes).
+#
+#   bash benchmarks/gpu_batch.sh PART [PART ...]
+#
+# Parts:
+#   st3d      3D Laplace pressure and n = 2 oscillation (issue 3), wide-normal curvature at
+#             R/dx in $ST3D_RES (default "16 24 32") and the surface-layer estimator at R/dx 16
+#   speed     full impact step against example_sph and the engine before the speed work (issue 5);
+#             needs the old engine as .gpu/base (git archive 65d03a9); sizes $SIZES
+#   drops     frontier sweep of the drop cases (issue 4): laplace and oscillation on the GPU
+#   frontier  the whole frontier sweep on the GPU
+# Each part runs under `timeout` ($PART_T seconds, default 280) so that what it finished is kept;
+# results (JSON, markdown, PNG, a log per part) are copied to $OUT (default benchmarks/results).
+# Warp must import: on the lent machine run the two receive.sh calls of stage-warp.sh first and
+# export PYTHONPATH=/root/stage/proj:/root/stage/site (or this checkout) before this script.
+set -uo pipefail
+cd "$(dirname "$0")/.."
+# run both engines from source: their packages map kernels/ and scenes/ in (see pyproject.toml)
+for root in . .gpu/base; do
+  for sub in kernels scenes; do
+    [ ! -d "$root/$sub" ] || [ -e "$root/dropsph_warp/$sub" ] || ln -s "../$sub" "$root/dropsph_warp/$sub"
+  done
+done
+out=${OUT:-benchmarks/results}
+mkdir -p "$out"
+tag=${TAG:-gpu}
+part_t=${PART_T:-280}
+stamp=$(mktemp)
+for part in "$@"; do
+  log="$out/gpu_batch_${tag}_${part}.log"
+  echo "== $part ($(date -u +%H:%M:%S))" | tee "$log"
+  case "$part" in
+    st3d)
+      timeout "$part_t" python3 -m benchmarks.validate_surface_tension --device cuda:0 --dims 3 \
+        --resolutions3d ${ST3D_RES:-16 24 32} --set 'numerics.curvature_estimator="wide_normal"' \
+        --tag "${tag}-3d-wide" >>"$log" 2>&1
+      timeout "${STL_T:-60}" python3 -m benchmarks.validate_surface_tension --device cuda:0 --dims 3 \
+        --resolutions3d 16 --set 'numerics.curvature_estimator="surface_layer"' \
+        --tag "${tag}-3d-layer" >>"$log" 2>&1 ;;
+    speed)
+      timeout "$part_t" python3 -m benchmarks.bench_gpu_speed --device cuda:0 --base .gpu/base \
+        --sizes ${SIZES:-1e4 1e5 1e6 4e6} --tag "$tag" --role-timeout "${ROLE_T:-150}" >>"$log" 2>&1 ;;
+    drops)
+      timeout "$part_t" python3 -m benchmarks.frontier --device cuda --cases laplace oscillation \
+        --budget $((part_t - 40)) --tag "${tag}-drops" >>"$log" 2>&1 ;;
+    frontier)
+      timeout "$part_t" python3 -m benchmarks.frontier --device cuda --budget $((part_t - 40)) \
+        --tag "${tag}-full" >>"$log" 2>&1 ;;
+    *) echo "unknown part $part" | tee -a "$log" ;;
+  esac
+  echo "== $part rc=$? ($(date -u +%H:%M:%S))" | tee -a "$log"
+  tail -25 "$log"
+done
+if [ "$out" != benchmarks/results ]; then
+  find benchmarks/results -newer "$stamp" -type f -exec cp {} "$out"/ \;
+fi
+rm -f "$stamp"
