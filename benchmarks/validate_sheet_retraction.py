@@ -80,13 +80,15 @@ def sheet_overrides(dimension: int, e: float, dx: float, length: float) -> list[
     ]
 
 
-def retract(dimension, e, dx, length_over_e, window, duration, device) -> dict:
-    """Run one sheet; return the fitted rim speed, v_TC and run statistics."""
+def retract(dimension, e, dx, length_over_e, window, duration, device, extra=()) -> dict:
+    """Run one sheet (``extra``: further --set overrides); return the fitted rim speed, v_TC and run statistics."""
     from dropsph_warp import Simulation
 
     length = length_over_e * e
     sim = Simulation.from_scene(
-        SCENES / "square_relaxation_2d.toml", device=device, overrides=sheet_overrides(dimension, e, dx, length)
+        SCENES / "square_relaxation_2d.toml",
+        device=device,
+        overrides=[*sheet_overrides(dimension, e, dx, length), *extra],
     )
     v_tc = math.sqrt(2.0 * SIGMA / (DENSITY * e))
     times, rims, momenta = [], [], []
@@ -159,6 +161,7 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default=None)
     ap.add_argument("--dims", type=int, nargs="+", default=[2, 3])
     ap.add_argument("--tag", default=None, help="results file suffix (default: the device kind)")
+    ap.add_argument("--set", dest="extra", action="append", default=[], help="extra scene override KEY=VALUE")
     args = ap.parse_args(argv)
     import warp as wp
 
@@ -169,7 +172,7 @@ def main(argv=None) -> int:
     for case in CASES:
         if case[0] not in args.dims:
             continue
-        row = retract(*case, device)
+        row = retract(*case, device, args.extra)
         rows.append(row)
         print(
             f"{row['dimension']}D e/dx={row['e_over_dx']:g}: v_rim={row['v_rim']:.3f} m/s, "

@@ -111,6 +111,9 @@ class NumericsSpec:
     curvature_estimator: the Laplace-pressure model's curvature, ``"wide_normal"`` (the renormalised divergence
     of a colour-field normal of support 2h, carried to the surface; see :mod:`dropsph_warp.kernels.curvature`)
     or ``"surface_layer"`` (the divergence of the support-h normals over the surface layer, before session 7).
+    thin_sheet_faces: on a sheet one or two particles thick (free-surface particles with no interior fluid
+    neighbour) keep the Laplace pressure at the sheet's edge only and set its faces' to zero, a flat face's
+    (:mod:`dropsph_warp.kernels.thin_sheet`); False (the default) leaves the estimator's value everywhere.
     frame_graph: advance each output frame as one device graph
     (:meth:`dropsph_warp.frame_graph.FrameGraphSolver.run_frame`: a CUDA graph on a GPU, no host round trip
     between steps; Warp's API capture on the CPU) in ``dropsph run`` and :func:`~dropsph_warp.runner.run_scene`,
@@ -145,6 +148,7 @@ class NumericsSpec:
     free_surface_threshold: float | None = None
     curvature_weight: float = 1.0
     curvature_estimator: str = "surface_layer"
+    thin_sheet_faces: bool = False
     zero_virial_cohesion: bool = True
     step_retries: int = 4
     frame_graph: bool = False

@@ -10,6 +10,7 @@ import warp as wp
 from ..cell_grid import CellGrid
 from ..kernels import curvature as ck
 from ..kernels import surface_tension as stk
+from ..kernels import thin_sheet as tsk
 from ..kernels import wall_images as wik
 from ..kernels.sph_kernels import cubic_norm
 from ..surface_tension_scale import REPULSION_SUPPORT_FRACTION, cohesion_norm, surface_tension_scale
@@ -28,12 +29,19 @@ def solid_cohesion_weights(spec) -> np.ndarray:
 class SurfaceTensionLaplacePressure(Term):
     """Surface tension as the Laplace-pressure boundary condition of the PPE: p = sigma kappa on the free
     surface, kappa from the liquid's colour-field normals (``numerics.curvature_estimator``, see
-    :mod:`dropsph_warp.kernels.curvature`). On when sigma > 0 and physics.surface_tension_model =
-    "laplace_pressure"."""
+    :mod:`dropsph_warp.kernels.curvature`), with the faces of sheets one or two particles thick set to a flat
+    face's 0 (``numerics.thin_sheet_faces``, :mod:`dropsph_warp.kernels.thin_sheet`). On when sigma > 0 and
+    physics.surface_tension_model = "laplace_pressure"."""
 
     name = "surface_tension_laplace_pressure"
     citation = "Laplace pressure jump p = sigma kappa as the free-surface Dirichlet value of the ISPH PPE"
-    kernel_names = ("compute_normals", "compute_wide_normals", "compute_surface_curvature", "smooth_surface_pressure")
+    kernel_names = (
+        "compute_normals",
+        "compute_wide_normals",
+        "compute_surface_curvature",
+        "smooth_surface_pressure",
+        "zero_thin_sheet_faces",
+    )
 
     @classmethod
     def enabled(cls, spec) -> bool:
@@ -41,9 +49,12 @@ class SurfaceTensionLaplacePressure(Term):
 
     @classmethod
     def kernels_for(cls, spec) -> tuple[str, ...]:
-        if spec.numerics.curvature_estimator == "wide_normal":
-            return cls.kernel_names
-        return tuple(k for k in cls.kernel_names if k != "compute_wide_normals")
+        skip = set()
+        if spec.numerics.curvature_estimator != "wide_normal":
+            skip.add("compute_wide_normals")
+        if not spec.numerics.thin_sheet_faces:
+            skip.add("zero_thin_sheet_faces")
+        return tuple(k for k in cls.kernel_names if k not in skip)
 
     def __init__(self, model):
         super().__init__(model)
@@ -52,6 +63,10 @@ class SurfaceTensionLaplacePressure(Term):
         self.wide_support = ck.WIDE_SUPPORT_RATIO * spec.support_radius
         self.wide_norm = cubic_norm(self.wide_support, spec.dimension)
         self.wide_min = ck.WIDE_MIN_FRACTION * ck.flat_surface_gradient(self.wide_support, spec.dimension)
+        self.thin_sheets = spec.numerics.thin_sheet_faces
+        self.edge_gradient = tsk.thin_sheet_edge_gradient(
+            spec.numerics.particle_spacing, spec.support_radius, spec.dimension
+        )
         self.normals = None
         self.wide_normals = None
         self.surface_pressure = None
@@ -131,6 +146,13 @@ class SurfaceTensionLaplacePressure(Term):
             [ctx.state.particle_x, ctx.buffers["free_surface"], self.raw_pressure, *lists, m.params],
             [self.surface_pressure],
         )
+        if self.thin_sheets:
+            ctx.launch(
+                tsk.zero_thin_sheet_faces,
+                n,
+                [ctx.state.particle_x, ctx.buffers["free_surface"], *lists, m.params, self.edge_gradient],
+                [self.surface_pressure],
+            )
 
     def dt_limit(self) -> float:
         return capillary_dt_limit(self.model.spec)
