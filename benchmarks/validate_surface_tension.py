@@ -1,6 +1,6 @@
 """Surface-tension validation study: Laplace pressure and n = 2 drop oscillation, 2D and 3D.
 
-    python -m benchmarks.validate_surface_tension [--device cuda:0] [--dims 2 3] [--model laplace_pressure]
+    python -m benchmarks.validate_surface_tension [--device cuda:0] [--dims 2 3] [--cases laplace oscillation]
 
 For each resolution R/dx: Laplace pressure ratio p_core / ((d-1) sigma / R) averaged over the second
 half of 1.2 capillary times, spurious-current capillary number Ca = mu |u|max / sigma, and the n = 2
@@ -142,13 +142,14 @@ def main(argv=None) -> int:
     ap.add_argument("--model", default="laplace_pressure")
     ap.add_argument("--set", dest="extra", action="append", default=[])
     ap.add_argument("--tag", default=None)
+    ap.add_argument("--cases", nargs="*", choices=("laplace", "oscillation"), default=["laplace", "oscillation"])
     args = ap.parse_args(argv)
     wp.config.log_level = 30
     wp.init()
     rows = []
     for dim in args.dims:
         for res in args.resolutions2d if dim == 2 else args.resolutions3d:
-            for fn in (laplace, oscillation):
+            for fn in (f for f in (laplace, oscillation) if f.__name__ in args.cases):
                 row = fn(dim, res, args.model, args.device, args.extra)
                 row.update(device=args.device, card=device_name(args.device), model=args.model)
                 rows.append(row)
