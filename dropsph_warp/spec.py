@@ -113,7 +113,7 @@ class NumericsSpec:
     or ``"surface_layer"`` (the divergence of the support-h normals over the surface layer, before session 7).
     thin_sheet_faces: on a sheet one or two particles thick (free-surface particles with no interior fluid
     neighbour) keep the Laplace pressure at the sheet's edge only and set its faces' to zero, a flat face's
-    (:mod:`dropsph_warp.kernels.thin_sheet`); False (the default) leaves the estimator's value everywhere.
+    (:mod:`dropsph_warp.kernels.thin_sheet`, the default); False leaves the estimator's value everywhere.
     frame_graph: advance each output frame as one device graph
     (:meth:`dropsph_warp.frame_graph.FrameGraphSolver.run_frame`: a CUDA graph on a GPU, no host round trip
     between steps; Warp's API capture on the CPU) in ``dropsph run`` and :func:`~dropsph_warp.runner.run_scene`,
@@ -148,7 +148,7 @@ class NumericsSpec:
     free_surface_threshold: float | None = None
     curvature_weight: float = 1.0
     curvature_estimator: str = "surface_layer"
-    thin_sheet_faces: bool = False
+    thin_sheet_faces: bool = True
     zero_virial_cohesion: bool = True
     step_retries: int = 4
     frame_graph: bool = False

@@ -6,7 +6,8 @@ a sheet's faces: its colour normals have no defined side, and the surface-layer 
 the size of the rim's curvature (~1/dx) on the faces as well, so the rim and the faces carry the same
 pressure and nothing retracts the sheet.  ``zero_thin_sheet_faces`` keeps the pressure only where the
 particle is at the sheet's edge and sets the faces' to that of a flat face, zero: a face particle's colour
-gradient within the sheet's plane (the plane of the neighbours' kernel-weighted second moment) is near zero
+gradient within the sheet's plane (the plane of the neighbours' kernel-weighted second moment, whose smallest
+eigenvalue must be under PLANARITY of the next: a neck or a tip of a coarse drop is not a sheet) is near zero
 by symmetry, an edge particle's is that of the lattice edge (``thin_sheet_edge_gradient``).  The edge keeps
 its curvature pressure, so the pressure drops from the rim to the faces and the rim is pulled back into the
 sheet (Taylor 1959, Culick 1960: 2 sigma per unit edge length).
@@ -20,6 +21,9 @@ from .sph_kernels import cubic_grad, cubic_w
 
 wp.set_module_options({"enable_backward": False})
 
+# smallest / next eigenvalue of the neighbours' second moment above this: not a sheet (a neck, a tip, a clump);
+# a lattice sheet two particles thick reads 0.47 (2D, h = 3 dx) and 0.59 (3D, h = 2.5 dx)
+PLANARITY = 0.65
 EDGE_FRACTION = 0.4  # in-plane |grad c| above this fraction of a lattice edge's: the particle is on the rim
 
 
@@ -84,6 +88,13 @@ def zero_thin_sheet_faces(
         smallest = 1
     if d[2] < d[smallest]:
         smallest = 2
+    # the next eigenvalue up: the sheet's in-plane spread (2D: the one below the pad)
+    second = float(1.0e30)
+    for a in range(3):
+        if a != smallest:
+            second = wp.min(second, d[a])
+    if d[smallest] > wp.static(PLANARITY) * second:
+        return  # not a sheet: a neck, a tip, a clump
     m = wp.vec3(q[0, smallest], q[1, smallest], q[2, smallest])
     in_plane = grad_c - wp.dot(grad_c, m) * m
     if wp.length(in_plane) < EDGE_FRACTION * edge_gradient:

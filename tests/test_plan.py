@@ -22,8 +22,8 @@ SIGMA = ["physics.surface_tension=0.072", 'physics.surface_tension_model="laplac
 WETTING = [*SIGMA, 'physics.wetting="contact_force"']
 NO_SOLIDS = "<no solids>"  # the default scene without its plate
 WIDE = {"compute_wide_normals"}  # numerics.curvature_estimator = "wide_normal" only
-THIN = {"zero_thin_sheet_faces"}  # numerics.thin_sheet_faces = true only
-LAPLACE = set(SurfaceTensionLaplacePressure.kernel_names) - WIDE - THIN
+THIN = {"zero_thin_sheet_faces"}  # numerics.thin_sheet_faces (on by default)
+LAPLACE = set(SurfaceTensionLaplacePressure.kernel_names) - WIDE
 AKINCI = set(SurfaceTensionAkinci2013.kernel_names) - LAPLACE
 CONTACT = set(ContactForceBreinlinger2013.kernel_names)
 ADHESION = set(AdhesionAkinci2013.kernel_names)
@@ -42,8 +42,8 @@ CASES = {
     "jacobi": (['numerics.pressure_solver="jacobi"'], {"solve_jacobi_sweep"}, {"solve_cg_step", "solve_cg_direction"}),
     # sigma = 0: no normals, no cohesion, no curvature, no triple line
     "sigma_zero": ([], {"integrate_positions"}, LAPLACE | AKINCI | CONTACT | ADHESION | WIDE | THIN),
-    "laplace_no_wetting": (SIGMA, LAPLACE, AKINCI | CONTACT | ADHESION | WIDE | THIN),
-    "thin_sheet_faces": ([*SIGMA, "numerics.thin_sheet_faces=true"], LAPLACE | THIN, WIDE),
+    "laplace_no_wetting": (SIGMA, LAPLACE, AKINCI | CONTACT | ADHESION | WIDE),
+    "thin_sheet_faces_off": ([*SIGMA, "numerics.thin_sheet_faces=false"], LAPLACE - THIN, THIN | WIDE),
     "wide_normal": ([*SIGMA, 'numerics.curvature_estimator="wide_normal"'], LAPLACE | WIDE, AKINCI | CONTACT),
     "wide_normal_contact_force": (
         [*WETTING, 'numerics.curvature_estimator="wide_normal"'],

@@ -12,7 +12,7 @@ from scipy.spatial import cKDTree
 from benchmarks.validate_sheet_retraction import CASES, retract, sheet_overrides
 from dropsph_warp import Simulation
 from dropsph_warp.kernels.sph_kernels import cubic_dw_host, cubic_w_host
-from dropsph_warp.kernels.thin_sheet import EDGE_FRACTION, thin_sheet_edge_gradient
+from dropsph_warp.kernels.thin_sheet import EDGE_FRACTION, PLANARITY, thin_sheet_edge_gradient
 
 STRIP = CASES[0]  # 2D, e = 0.4 mm at dx = 0.2 mm: two particles across
 
@@ -29,8 +29,8 @@ def _strip(on: bool) -> Simulation:
 
 
 def face_twin(x, fs, dx, h, dim):
-    """Per particle: in-plane |grad c| over the edge gradient, and whether the particle is thin (a free-surface
-    particle whose fluid neighbours, at least two, are all free surface)."""
+    """Per particle: in-plane |grad c| over the edge gradient, and whether the rule applies (a free-surface
+    particle whose fluid neighbours, at least two, are all free surface, in a plane)."""
     tree = cKDTree(x)
     ratio = np.full(len(x), np.nan)
     thin = np.zeros(len(x), dtype=bool)
@@ -44,7 +44,10 @@ def face_twin(x, fs, dx, h, dim):
         moment = np.einsum("k,ka,kb->ab", cubic_w_host(r, h, dim), d, d)
         if dim == 2:
             moment[2, 2] = 2.0 * (moment[0, 0] + moment[1, 1])
-        m = np.linalg.eigh(moment)[1][:, 0]
+        values, vectors = np.linalg.eigh(moment)
+        if values[0] > PLANARITY * values[1]:
+            continue  # not planar enough: the rule leaves it
+        m = vectors[:, 0]
         g = (dx**dim * cubic_dw_host(r, h, dim) / r)[:, None] * d
         g = g.sum(axis=0)
         ratio[i] = np.linalg.norm(g - g.dot(m) * m) / edge
