@@ -8,7 +8,9 @@ pressure and nothing retracts the sheet.  ``zero_thin_sheet_faces`` keeps the pr
 particle is at the sheet's edge and sets the faces' to that of a flat face, zero: a face particle's colour
 gradient within the sheet's plane (the plane of the neighbours' kernel-weighted second moment, whose smallest
 eigenvalue must be under PLANARITY of the next: a neck or a tip of a coarse drop is not a sheet) is near zero
-by symmetry, an edge particle's is that of the lattice edge (``thin_sheet_edge_gradient``).  The edge keeps
+by symmetry, an edge particle's is that of the lattice edge (``thin_sheet_edge_gradient``).  With the
+wall-image contact angle (``physics.wetting = "contact_angle"``) particles within a support of a wall keep the
+pressure that model gives them (a film on a wall is not a free sheet).  The edge keeps
 its curvature pressure, so the pressure drops from the rim to the faces and the rim is pulled back into the
 sheet (Taylor 1959, Culick 1960: 2 sigma per unit edge length).
 """
@@ -57,12 +59,17 @@ def zero_thin_sheet_faces(
     neighbor_index: wp.array(dtype=wp.int32),
     params: SphParams,
     edge_gradient: float,
+    wall_plane_normal: wp.array(dtype=wp.vec3),
+    has_wall_planes: int,
     # in/out
     surface_pressure: wp.array(dtype=float),
 ):
     i = wp.tid()
     if particle_free_surface[i] == 0:
         return
+    if has_wall_planes != 0:
+        if wp.length(wall_plane_normal[i]) > 0.5:
+            return  # within a support of a wall: the wall-image contact angle owns this particle's pressure
     xi = particle_x[i]
     moment = wp.mat33(0.0)
     grad_c = wp.vec3(0.0)

@@ -100,3 +100,52 @@ def test_two_particle_strip_carries_its_edge_tension(on):
         assert 0.7 < row["sigma_eff_over_sigma"] < 1.6
     else:
         assert row["sigma_eff_over_sigma"] < 0.6
+
+
+def test_particles_with_a_wall_plane_keep_their_pressure():
+    # with physics.wetting = "contact_angle" the wall-image model owns the pressure of particles within a
+    # support of a wall (a film on a wall is not a free sheet): the kernel on the strip with its left half
+    # marked as near a wall leaves that half alone and zeroes the faces of the other half
+    import warp as wp
+
+    from dropsph_warp.kernels.thin_sheet import zero_thin_sheet_faces
+
+    sim = _strip(True)
+    x, dx, h = sim.positions(), sim.spec.numerics.particle_spacing, sim.spec.support_radius
+    n = len(x)
+    params = sim.model.params
+    assert params.fluid_count == n and params.neighbor_stride == 1  # compact rows on the CPU
+    i, j = cKDTree(x).query_pairs(h, output_type="ndarray").T
+    i, j = np.r_[i, j], np.r_[j, i]
+    order = np.lexsort((j, i))
+    i, j = i[order], j[order]
+    count = np.bincount(i, minlength=n).astype(np.int32)
+    start = np.r_[0, np.cumsum(count)[:-1]].astype(np.int32)
+    planes = np.zeros((n, 3), dtype=np.float32)
+    planes[x[:, 0] < 0.0, 1] = 1.0
+    p = wp.array(np.full(n, 100.0, dtype=np.float32), dtype=float, device="cpu")
+    wp.launch(
+        zero_thin_sheet_faces,
+        n,
+        inputs=[
+            wp.array(x, dtype=wp.vec3, device="cpu"),
+            wp.array(np.ones(n, dtype=np.int32), dtype=wp.int32, device="cpu"),
+            wp.array(start, dtype=wp.int32, device="cpu"),
+            wp.array(count, dtype=wp.int32, device="cpu"),
+            wp.array(j.astype(np.int32), dtype=wp.int32, device="cpu"),
+            params,
+            thin_sheet_edge_gradient(dx, h, 2),
+            wp.array(planes, dtype=wp.vec3, device="cpu"),
+            1,
+        ],
+        outputs=[p],
+        device="cpu",
+    )
+    out = p.numpy()
+    ratio, thin = face_twin(x.astype(np.float64), np.ones(n, dtype=bool), dx, h, 2)
+    face = thin & (ratio < EDGE_FRACTION)
+    left = x[:, 0] < 0.0
+    np.testing.assert_array_equal(out[left], 100.0)
+    assert (face & ~left).sum() > 0.3 * n
+    np.testing.assert_array_equal(out[face & ~left], 0.0)
+    np.testing.assert_array_equal(out[~face & ~left], 100.0)

@@ -150,7 +150,15 @@ class SurfaceTensionLaplacePressure(Term):
             ctx.launch(
                 tsk.zero_thin_sheet_faces,
                 n,
-                [ctx.state.particle_x, ctx.buffers["free_surface"], *lists, m.params, self.edge_gradient],
+                [
+                    ctx.state.particle_x,
+                    ctx.buffers["free_surface"],
+                    *lists,
+                    m.params,
+                    self.edge_gradient,
+                    planes[0] if planes is not None else self.normals,  # not read without wall planes
+                    int(planes is not None),
+                ],
                 [self.surface_pressure],
             )
 
