@@ -10,18 +10,23 @@
 #             needs the old engine as .gpu/base (git archive 65d03a9); sizes $SIZES
 #   drops     frontier sweep of the drop cases (issue 4): laplace and oscillation on the GPU
 #   frontier  the whole frontier sweep on the GPU
+#   base      (run here, before the device calls) write .gpu/base = git archive 65d03a9, the engine before the
+#             speed work that `speed` compares against; carry .gpu to the device
 # Each part runs under `timeout` ($PART_T seconds, default 280) so that what it finished is kept;
 # results (JSON, markdown, PNG, a log per part) are copied to $OUT (default benchmarks/results).
 # Warp must import: on the lent machine run the two receive.sh calls of stage-warp.sh first and
 # export PYTHONPATH=/root/stage/proj:/root/stage/site (or this checkout) before this script.
 set -uo pipefail
 cd "$(dirname "$0")/.."
-# run both engines from source: their packages map kernels/ and scenes/ in (see pyproject.toml)
-for root in . .gpu/base; do
-  for sub in kernels scenes; do
-    [ ! -d "$root/$sub" ] || [ -e "$root/dropsph_warp/$sub" ] || ln -s "../$sub" "$root/dropsph_warp/$sub"
+# run both engines from source on the device (no install there): their packages map kernels/ and scenes/ in
+# (see pyproject.toml), so the parts that run Python link them into the package folders first
+from_source() {
+  for root in . .gpu/base; do
+    for sub in kernels scenes; do
+      [ ! -d "$root/$sub" ] || [ -e "$root/dropsph_warp/$sub" ] || ln -s "../$sub" "$root/dropsph_warp/$sub"
+    done
   done
-done
+}
 out=${OUT:-benchmarks/results}
 mkdir -p "$out"
 tag=${TAG:-gpu}
@@ -32,6 +37,7 @@ for part in "$@"; do
   echo "== $part ($(date -u +%H:%M:%S))" | tee "$log"
   case "$part" in
     st3d)
+      from_source
       timeout "$part_t" python3 -m benchmarks.validate_surface_tension --device cuda:0 --dims 3 \
         --resolutions3d ${ST3D_RES:-16 24 32} --set 'numerics.curvature_estimator="wide_normal"' \
         --tag "${tag}-3d-wide" >>"$log" 2>&1
@@ -39,12 +45,18 @@ for part in "$@"; do
         --resolutions3d 16 --set 'numerics.curvature_estimator="surface_layer"' \
         --tag "${tag}-3d-layer" >>"$log" 2>&1 ;;
     speed)
+      from_source
       timeout "$part_t" python3 -m benchmarks.bench_gpu_speed --device cuda:0 --base .gpu/base \
         --sizes ${SIZES:-1e4 1e5 1e6 4e6} --tag "$tag" --role-timeout "${ROLE_T:-150}" >>"$log" 2>&1 ;;
     drops)
+      from_source
       timeout "$part_t" python3 -m benchmarks.frontier --device cuda --cases laplace oscillation \
         --budget $((part_t - 40)) --tag "${tag}-drops" >>"$log" 2>&1 ;;
+    base)
+      rm -rf .gpu/base && mkdir -p .gpu/base && git archive 65d03a9 | tar -x -C .gpu/base \
+        && rm -rf .gpu/base/benchmarks/results .gpu/base/tests && echo "wrote .gpu/base (65d03a9)" | tee -a "$log" ;;
     frontier)
+      from_source
       timeout "$part_t" python3 -m benchmarks.frontier --device cuda --budget $((part_t - 40)) \
         --tag "${tag}-full" >>"$log" 2>&1 ;;
     *) echo "unknown part $part" | tee -a "$log" ;;
