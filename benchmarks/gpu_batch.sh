@@ -15,7 +15,7 @@
 # Each part runs under `timeout` ($PART_T seconds, default 280) so that what it finished is kept;
 # results (JSON, markdown, PNG, a log per part) are copied to $OUT (default benchmarks/results).
 # Warp must import: on the lent machine run the two receive.sh calls of stage-warp.sh first and
-# export PYTHONPATH=/root/stage/proj:/root/stage/site (or this checkout) before this script.
+# export PYTHONPATH=$PWD:/root/stage/site (this checkout, run from source) before this script.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 # run both engines from source on the device (no install there): their packages map kernels/ and scenes/ in

@@ -100,7 +100,7 @@ def zero_thin_sheet_faces(
     for a in range(3):
         if a != smallest:
             second = wp.min(second, d[a])
-    if d[smallest] > wp.static(PLANARITY) * second:
+    if d[smallest] > PLANARITY * second:
         return  # not a sheet: a neck, a tip, a clump
     m = wp.vec3(q[0, smallest], q[1, smallest], q[2, smallest])
     in_plane = grad_c - wp.dot(grad_c, m) * m

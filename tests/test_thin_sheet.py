@@ -67,7 +67,7 @@ def test_strip_faces_take_zero_and_edges_keep_their_pressure():
     face = ratio < EDGE_FRACTION
     clear = np.abs(ratio - EDGE_FRACTION) > 0.02  # away from the threshold (float32 against float64)
     p_on, p_off = on.pressure(), off.pressure()
-    # the ends of the strip (x within h of an end) keep the estimator's value, the middle reads a flat face
+    # the end columns of the strip keep the estimator's value, the middle reads a flat face
     ends = np.abs(x0[:, 0]) > np.abs(x0[:, 0]).max() - 0.5 * dx
     assert not face[ends].any() and face.sum() > 0.7 * len(x0)
     np.testing.assert_array_equal(p_on[face & clear], 0.0)
@@ -92,7 +92,7 @@ def test_bulk_drop_is_untouched():
 
 @pytest.mark.parametrize("on", [True, False])
 def test_two_particle_strip_carries_its_edge_tension(on):
-    # sigma_eff = -(dP/dt) / 2 from the half-strip's x momentum over 0.1-0.6 ms; measured 1.40 with the rule,
+    # sigma_eff = -(dP/dt) / 2 from the half-strip's x momentum over 0.1-0.6 ms; measured 1.07 with the rule,
     # 0.35 without it (README "Sheet tension of thin sheets")
     row = retract(*STRIP, "cpu", [f"numerics.thin_sheet_faces={'true' if on else 'false'}"])
     assert row["error"] is None

@@ -64,8 +64,10 @@ class SurfaceTensionLaplacePressure(Term):
         self.wide_norm = cubic_norm(self.wide_support, spec.dimension)
         self.wide_min = ck.WIDE_MIN_FRACTION * ck.flat_surface_gradient(self.wide_support, spec.dimension)
         self.thin_sheets = spec.numerics.thin_sheet_faces
-        self.edge_gradient = tsk.thin_sheet_edge_gradient(
-            spec.numerics.particle_spacing, spec.support_radius, spec.dimension
+        self.edge_gradient = (
+            tsk.thin_sheet_edge_gradient(spec.numerics.particle_spacing, spec.support_radius, spec.dimension)
+            if self.thin_sheets
+            else 0.0
         )
         self.normals = None
         self.wide_normals = None
