@@ -100,6 +100,7 @@ class Solver(FrameGraphSolver):
         self.diag = wp.zeros(n, dtype=float, device=d)
         # the air weights g_i of ghost-filled surface rows (numerics.free_surface_condition), else none
         self.ppe_ghost = wp.zeros(n, dtype=float, device=d) if self.model.params.ghost_fill else None
+        self.ppe_ghost_scale = wp.zeros(n, dtype=float, device=d) if self.model.params.ghost_fill else None
         self.grad_p = wp.zeros(n, dtype=wp.vec3, device=d)
         self.grad_p_saved = None  # graph path only: grad p before the step, restored if the step fails
         self.maxima = wp.zeros(2, dtype=float, device=d)
@@ -220,7 +221,7 @@ class Solver(FrameGraphSolver):
                 self.spec.numerics.density_relaxation,
                 int(self.ppe_coefficients is not None),
             ],
-            [self.rhs, self.diag, self._coefficient_buffer(), self._ghost_buffer()],
+            [self.rhs, self.diag, self._coefficient_buffer(), self._ghost_buffer(), self._ghost_scale_buffer()],
         )
         fs = state_out.particle_free_surface
         self.operator.bind(state_in.particle_x, fs, nb, p, n, self.rows, self.ppe_coefficients, self._ghost_buffer())
@@ -248,6 +249,7 @@ class Solver(FrameGraphSolver):
                 state_out.particle_pressure,
                 self.scalars,
                 *self._surface_pressure(ctx),
+                self._ghost_scale_buffer(),
             ],
             [state_out.particle_v, self.grad_p],
         )
@@ -297,6 +299,10 @@ class Solver(FrameGraphSolver):
     def _ghost_buffer(self) -> wp.array:
         # any float array without ghost-filled rows (neither written nor read then)
         return self.ppe_ghost if self.ppe_ghost is not None else self.rhs
+
+    def _ghost_scale_buffer(self) -> wp.array:
+        # the air's extrapolation factors of ghost-filled rows; any float array without them (not touched then)
+        return self.ppe_ghost_scale if self.ppe_ghost_scale is not None else self.rhs
 
     # -- the graph path (CUDA) ------------------------------------------------------------------
     def _prepare_capture(self, n: int) -> None:

@@ -27,10 +27,14 @@ With ``numerics.free_surface_condition = "ghost_fill"`` (``params.ghost_fill``; 
 free surface ISPH" of the seed's [RNM*19]) a free-surface particle keeps its own row instead: the missing part of
 its support is air at p0 = p_D, of weight g_i = K - sum_fluid a_ij - sum_wall a_iw with K the full-lattice sum,
 
-    sum_j a_ij (p_i - p_j) + g_i (p_i - p0) = b_i      (g_i p_i joins the operator, g_i p0 the source),
+    sum_j a_ij (p_i - p_j) + lambda_i g_i (p_i - p0) = b_i    (lambda g p_i joins the operator, lambda g p0 the source),
 
-so a sheet made only of surface particles still resists stretching; its pressure gradient counts the air,
-sum_j V (p_j - p_i + p_i - p0) grad W_ij over the particles present (unrenormalised: the support is full).
+so a sheet made only of surface particles still resists stretching.  p0 holds at the free surface, d_s = dx / 2
+beyond the particle, while the air's weight sits at the centroid of the missing support, d_a = |m_i| / g_i (~h / 2)
+out: the air's pressure there is the linear extrapolation p_i + (p0 - p_i) d_a / d_s, hence lambda_i = d_a / d_s
+(at least 1, so lambda g = max(g, |m_i| / d_s); implicit in p_i, so it only adds to the diagonal).  Without it the
+air acted ~h / 2 out and a drop's n = 2 period came out 8% long at R/dx = 20.  Its pressure gradient counts that air,
+sum_j V (p_j - p_i + lambda_i (p_i - p0)) grad W_ij over the particles present (unrenormalised: the support is full).
 
 Near the free surface the support is truncated and the Laplacian is no longer exact for a linear
 field: sum_j a_ij (p_i - p_j) = -m_i . grad p with the first moment m_i = sum_j a_ij (x_j - x_i).
@@ -109,6 +113,7 @@ def _make_compute_ppe_system(rows: bool):
         ppe_diag: wp.array(dtype=float),
         ppe_coefficient_cache: wp.array(dtype=float),
         ppe_ghost: wp.array(dtype=float),
+        ppe_ghost_scale: wp.array(dtype=float),
     ):
         if wp.static(rows):
             i, lane = row_wp.tid()
@@ -174,6 +179,11 @@ def _make_compute_ppe_system(rows: bool):
                 if has_surface_pressure != 0:
                     p_air = surface_pressure[i]
                 g = wp.max(params.ghost_diag - diag - wall_weight, 0.0)
+                scale = float(1.0)
+                if g > 0.0:  # the air's pressure extrapolated from p0 at the surface to the air's centroid
+                    scale = wp.max(wp.length(moment) / (g * params.ghost_surface_depth), 1.0)
+                g = scale * g
+                ppe_ghost_scale[i] = scale
                 # the truncated density of a surface particle is no compression; the lagged moment term keeps
                 # p_i = p_air for a linear pressure field, as in the interior rows near the surface
                 compression = wp.max(particle_density[i] / rho0 - 1.0, 0.0)
@@ -500,6 +510,7 @@ def _make_apply_pressure_correction(rows: bool):
         scalars: wp.array(dtype=wp.float64),
         surface_pressure: wp.array(dtype=float),
         has_surface_pressure: int,
+        ppe_ghost_scale: wp.array(dtype=float),
         # outputs
         particle_v: wp.array(dtype=wp.vec3),
         particle_pressure_grad: wp.array(dtype=wp.vec3),
@@ -519,14 +530,15 @@ def _make_apply_pressure_correction(rows: bool):
         pi = pressure[i]
         rho0 = params.rest_density
         two_sided = particle_free_surface[i] == 0
-        # a ghost-filled surface row: the air's share sum_air V (p0 - p_i) grad W = (p_i - p0) sum_present V grad W,
-        # added pair by pair as a shift of p_j - p_i (0 otherwise, which leaves the sums' bits alone)
+        # a ghost-filled surface row: the air's share sum_air V (p_air - p_i) grad W = lambda (p_i - p0) sum_present V
+        # grad W, added pair by pair as a shift of p_j - p_i (0 otherwise, which leaves the sums' bits alone)
         ghost_row = params.ghost_fill != 0 and not two_sided
         shift = float(0.0)
         if ghost_row:
             shift = pi
             if has_surface_pressure != 0:
                 shift = pi - surface_pressure[i]
+            shift = ppe_ghost_scale[i] * shift
         grad_prev = particle_pressure_grad[i]
         g = wp.vec3(0.0)
         start = neighbor_start[i]

@@ -52,8 +52,10 @@ def test_scene_key_is_checked():
 
 
 def test_surface_rows_get_the_full_lattice_diagonal():
-    """Ghost fill: a free-surface row's diagonal is the bulk row's K (its missing support is air), the bulk rows'
-    diagonal is the same lattice sum, and the air weights are positive on the surface only."""
+    """Ghost fill: a free-surface row's diagonal is the bulk row's K with the air's part g (its missing support)
+    scaled by the extrapolation factor lambda >= 1 (p0 at the surface, dx / 2 out, the air's weight ~h / 2
+    out: lambda ~ 2 on a drop at R/dx 10), the bulk rows' diagonal is the same lattice sum, and the air weights
+    are positive on the surface only."""
     sim = _free_drop(10, GHOST)
     sim.step()
     solver = sim.solver
@@ -66,7 +68,9 @@ def test_surface_rows_get_the_full_lattice_diagonal():
     fs = sim.free_surface().astype(bool)
     diag, ghost = solver.diag.numpy(), solver.ppe_ghost.numpy()
     assert fs.sum() > 20
-    np.testing.assert_allclose(diag[fs], k, rtol=1e-5)
+    scale = solver.ppe_ghost_scale.numpy()
+    assert (scale[fs] >= 1.0).all() and 1.5 < np.median(scale[fs]) < 3.0
+    np.testing.assert_allclose(diag[fs] - ghost[fs] + ghost[fs] / scale[fs], k, rtol=1e-5)
     assert (ghost[fs] > 0.05 * k).all() and (ghost[~fs] == 0.0).all()
     x = sim.positions()
     deep = np.linalg.norm(x, axis=1) < RADIUS - 1.5 * spec.support_radius
@@ -77,7 +81,8 @@ def test_surface_rows_get_the_full_lattice_diagonal():
 def test_dirichlet_default_allocates_no_air_weights():
     sim = _free_drop(6)
     solver = sim.solver
-    assert sim.model.params.ghost_fill == 0 and solver.ppe_ghost is None
+    assert sim.model.params.ghost_fill == 0 and solver.ppe_ghost is None and solver.ppe_ghost_scale is None
+    assert sim.model.params.ghost_surface_depth == 0.0
 
 
 def test_ghost_fill_drop_keeps_the_laplace_pressure():
