@@ -11,10 +11,13 @@ differs by < 10 % between the two, because its lamella floats: see README "Where
 The Reynolds numbers keep K = sqrt(We) Re^(1/4) < 57.7 (deposition, no splashing) and stay where the
 Laplace-pressure model is stable (mu / sqrt(rho sigma dx) >= ~0.1, see README "Surface tension").  D(t) is
 measured every 0.1 ms with ``metrics.spread_diameter`` (particles within 2 dx of the plate) until 3 D0 / U;
-beta_max is its maximum.  Pass line: beta_max inside the band of the three correlations of
-``metrics.beta_max_correlations`` (Pasandideh-Fard 1996, Laan 2014, Scheller & Bousfield 1995), widened
-by +-dx / D0 (the diameter is measured to a particle), and increasing with We.  Prints a table and writes
-benchmarks/results/impact_<device>.json.
+beta_max is its maximum.  Beside it, every 0.5 ms, the same diameter of the largest connected body alone (link
+1.5 dx, ``metrics.connected_components``): ``beta_max_body``, with the number of components and the body's share of
+the particles, since single particles shed by the lamella or left on the wall count in beta_max but are no
+droplets at this resolution (a diagnostic; the pass line stays on beta_max).  Pass line: beta_max inside the band
+of the three correlations of ``metrics.beta_max_correlations`` (Pasandideh-Fard 1996, Laan 2014, Scheller &
+Bousfield 1995), widened by +-dx / D0 (the diameter is measured to a particle), and increasing with We.  Prints a
+table and writes benchmarks/results/impact_<device>.json.
 """
 
 from __future__ import annotations
@@ -60,7 +63,7 @@ def impact(
 ) -> dict:
     """Run one impact and return beta_max, the correlation band and run statistics."""
     from dropsph_warp import Simulation
-    from dropsph_warp.metrics import beta_max_correlations, spread_diameter
+    from dropsph_warp.metrics import beta_max_correlations, connected_components, spread_diameter
 
     sim = Simulation.from_scene(
         SCENES / "droplet_on_plate.toml", device=device, overrides=[*impact_overrides(we, re, r_over_dx), *extra]
@@ -68,18 +71,24 @@ def impact(
     dx = sim.spec.numerics.particle_spacing
     t_end = t_end_over_tc * DIAMETER / SPEED
     t0 = time.perf_counter()
-    times, diameters = [], []
+    times, diameters, bodies = [], [], []
     error = None
     try:
         while sim.time < t_end - 1e-12:
             sim.advance(1.0e-4)
             times.append(sim.time)
-            diameters.append(spread_diameter(sim.positions(), [0, 0, 0], [0, 1, 0], dx, 2.0, 3))
+            x = sim.positions()
+            diameters.append(spread_diameter(x, [0, 0, 0], [0, 1, 0], dx, 2.0, 3))
+            if len(times) % 5 == 0:
+                labels, sizes = connected_components(x, 1.5 * dx)
+                body = spread_diameter(x[labels == 0], [0, 0, 0], [0, 1, 0], dx, 2.0, 3)
+                bodies.append((sim.time, body, len(sizes), sizes[0] / len(x)))
     except Exception as exc:  # a blow-up is a result of the study, reported in the table
         error = str(exc).splitlines()[0][:200]
     wall = time.perf_counter() - t0
     d = np.asarray(diameters) if diameters else np.zeros(1)
     beta = float(d.max() / DIAMETER)
+    body_d = np.asarray([b[1] for b in bodies]) if bodies else np.zeros(1)
     band = beta_max_correlations(we, re, 90.0)
     tol = dx / DIAMETER
     k = math.sqrt(we) * re**0.25
@@ -98,12 +107,20 @@ def impact(
         "laan_2014": band["laan_2014"],
         "scheller_bousfield_1995": band["scheller_bousfield_1995"],
         "in_band": bool(band["min"] - tol <= beta <= band["max"] + tol),
+        "beta_max_body": float(body_d.max() / DIAMETER),
+        "t_beta_max_body_ms": float(bodies[int(body_d.argmax())][0] * 1e3) if bodies else float("nan"),
+        "components_end": bodies[-1][2] if bodies else 0,
+        "body_fraction_end": float(bodies[-1][3]) if bodies else float("nan"),
         "lost_particles": sim.removed_count,
         "steps": sim.steps,
         "ppe_iterations_mean": sim.ppe_iterations_total / max(sim.steps, 1),
         "wall_s": wall,
         "error": error,
         "diameter_history_mm": [float(x * 1e3) for x in d],
+        "body_history": [
+            {"t_ms": t * 1e3, "body_diameter_mm": b * 1e3, "components": c, "body_fraction": float(f)}
+            for t, b, c, f in bodies
+        ],
     }
 
 
@@ -146,6 +163,8 @@ def main(argv=None) -> int:
         "band_max",
         "in_band",
         "t_beta_max_ms",
+        "beta_max_body",
+        "components_end",
         "lost_particles",
         "steps",
         "ppe_iterations_mean",
