@@ -117,7 +117,8 @@ class NumericsSpec:
     free_surface_condition: how the PPE treats free-surface particles: ``"dirichlet"`` (their rows are p = 0 or
     sigma kappa, the default) or ``"ghost_fill"`` (Nair & Tomar 2014, the "improved free surface ISPH" of the seed's
     [RNM*19]: they keep their own incompressibility row and the missing part of their support is air at p = sigma
-    kappa; a sheet made only of surface particles then resists stretching, see :mod:`dropsph_warp.kernels.pressure`).
+    kappa, held at the free surface dx / 2 out and extrapolated to the air's centroid; a sheet made only of surface
+    particles then resists stretching, see :mod:`dropsph_warp.kernels.pressure`).
     wall_velocity: the no-slip walls' velocity in the viscous term: ``"rest"`` (wall particles at rest, the
     default) or ``"morris"`` (Morris et al. 1997: a wall particle at depth d_w seen from a fluid particle at
     height d_i carries -(d_w / d_i) u_i, the velocity difference capped at 1.5 u_i, so the velocity vanishes at
