@@ -105,7 +105,6 @@ def make_params(spec: SceneSpec, fluid_count: int) -> SphParams:
     ghost = spec.numerics.free_surface_condition == "ghost_fill" and spec.numerics.scheme == "isph"
     p.ghost_fill = int(ghost)
     p.ghost_diag = lattice_ppe_diagonal(dx, h, spec.dimension, p.volume, p.eta2) if ghost else 0.0
-    p.ghost_surface_depth = 0.5 * dx if ghost else 0.0
     p.wall_velocity_cap = 1.5 if spec.numerics.wall_velocity == "morris" else 0.0
     return p
 

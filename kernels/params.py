@@ -25,9 +25,6 @@ class SphParams:
     # (the diagonal of a bulk row), the weight of a surface row's missing support is K minus what it has
     ghost_fill: int
     ghost_diag: float
-    # the depth d_s = dx / 2 of the free surface beyond a surface particle: the air's pressure p0 acts there, not at
-    # the centroid of the missing support (~h / 2 out); 0 without ghost fill
-    ghost_surface_depth: float
     # numerics.wall_velocity = "morris": the cap beta_max = 1.5 of (u_i - u_wall) / u_i; 0: walls at rest
     wall_velocity_cap: float
 

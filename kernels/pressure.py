@@ -50,6 +50,9 @@ from .step import DENSITY_DT, DT
 
 wp.set_module_options({"enable_backward": False})
 
+# depth d_s of the free surface beyond a ghost-filled surface particle [spacings]: where the air's pressure p0 holds
+GHOST_SURFACE_DEPTH = wp.constant(0.5)
+
 
 @wp.func
 def wall_ghost_offset(
@@ -181,7 +184,7 @@ def _make_compute_ppe_system(rows: bool):
                 g = wp.max(params.ghost_diag - diag - wall_weight, 0.0)
                 scale = float(1.0)
                 if g > 0.0:  # the air's pressure extrapolated from p0 at the surface to the air's centroid
-                    scale = wp.max(wp.length(moment) / (g * params.ghost_surface_depth), 1.0)
+                    scale = wp.max(wp.length(moment) / (g * GHOST_SURFACE_DEPTH * params.spacing), 1.0)
                 g = scale * g
                 ppe_ghost_scale[i] = scale
                 # the truncated density of a surface particle is no compression; the lagged moment term keeps

@@ -82,7 +82,6 @@ def test_dirichlet_default_allocates_no_air_weights():
     sim = _free_drop(6)
     solver = sim.solver
     assert sim.model.params.ghost_fill == 0 and solver.ppe_ghost is None and solver.ppe_ghost_scale is None
-    assert sim.model.params.ghost_surface_depth == 0.0
 
 
 def test_ghost_fill_drop_keeps_the_laplace_pressure():
