@@ -137,6 +137,8 @@ def main(argv=None) -> int:
     wp.config.quiet = True
     wp.init()
     device = args.device or str(wp.get_device())
+    tag = args.tag or ("cuda" if wp.get_device(device).is_cuda else "cpu")
+    path = RESULTS / f"impact_{tag}.json"
     rows = []
     for r_over_dx in args.r_over_dx:
         for case in args.cases:
@@ -149,6 +151,8 @@ def main(argv=None) -> int:
                 f"({row['steps']} steps, {row['wall_s']:.1f} s){' ERROR ' + row['error'] if row['error'] else ''}",
                 flush=True,
             )
+            # after every run, so that a run cut off by a time limit keeps the cases it finished
+            write_json(path, {"device": device_name(device), "overrides": args.extra, "runs": rows})
     for r_over_dx in args.r_over_dx:
         betas = [r["beta_max"] for r in rows if r["R_over_dx"] == r_over_dx]
         print(f"R/dx={r_over_dx:g}: beta_max increasing with We: {all(np.diff(betas) > 0)}")
@@ -171,11 +175,7 @@ def main(argv=None) -> int:
         "wall_s",
     ]
     print(markdown_table(rows, cols))
-    tag = args.tag or ("cuda" if wp.get_device(device).is_cuda else "cpu")
-    out = write_json(
-        RESULTS / f"impact_{tag}.json", {"device": device_name(device), "overrides": args.extra, "runs": rows}
-    )
-    print(f"wrote {out}")
+    print(f"wrote {path}")
     return 0
 
 
