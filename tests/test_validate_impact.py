@@ -1,0 +1,22 @@
+"""benchmarks/validate_impact.py, the 3D impact study: a coarse run (R/dx = 4, a few hundred particles) goes through
+the script's whole path and leaves its JSON with every field the README's tables quote, written after each run so
+that a time limit keeps finished cases.  Physics is not judged at this resolution (the study itself runs R/dx 16+)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import benchmarks.validate_impact as vi
+
+
+def test_a_coarse_run_writes_its_row(tmp_path, monkeypatch):
+    monkeypatch.setattr(vi, "RESULTS", tmp_path)
+    assert vi.main(["--device", "cpu", "--r-over-dx", "4", "--cases", "30:200", "--tag", "t"]) == 0
+    data = json.loads((tmp_path / "impact_t.json").read_text())
+    (row,) = data["runs"]
+    assert row["error"] is None and row["We"] == 30.0 and row["R_over_dx"] == 4.0
+    assert math.isfinite(row["beta_max"]) and row["beta_max"] >= 1.0  # it spreads at least to D0
+    assert 0.0 < row["beta_max_body"] <= row["beta_max"] + 1e-9  # the largest body is part of all particles
+    assert row["band_min"] < row["band_max"] and row["steps"] > 0
+    assert row["body_history"] and all(0.0 <= b["body_fraction"] <= 1.0 for b in row["body_history"])
