@@ -221,10 +221,18 @@ class Solver(FrameGraphSolver):
                 self.spec.numerics.density_relaxation,
                 int(self.ppe_coefficients is not None),
             ],
-            [self.rhs, self.diag, self._coefficient_buffer(), self._ghost_buffer(), self._ghost_scale_buffer()],
+            [
+                self.rhs,
+                self.diag,
+                self._or_placeholder(self.ppe_coefficients),
+                self._or_placeholder(self.ppe_ghost),
+                self._or_placeholder(self.ppe_ghost_scale),
+            ],
         )
         fs = state_out.particle_free_surface
-        self.operator.bind(state_in.particle_x, fs, nb, p, n, self.rows, self.ppe_coefficients, self._ghost_buffer())
+        self.operator.bind(
+            state_in.particle_x, fs, nb, p, n, self.rows, self.ppe_coefficients, self._or_placeholder(self.ppe_ghost)
+        )
         if state_out.particle_pressure is not state_in.particle_pressure:
             wp.copy(state_out.particle_pressure, state_in.particle_pressure)
         if captured:
@@ -249,7 +257,7 @@ class Solver(FrameGraphSolver):
                 state_out.particle_pressure,
                 self.scalars,
                 *self._surface_pressure(ctx),
-                self._ghost_scale_buffer(),
+                self._or_placeholder(self.ppe_ghost_scale),
             ],
             [state_out.particle_v, self.grad_p],
         )
@@ -292,17 +300,10 @@ class Solver(FrameGraphSolver):
             if self.ppe_coefficients is None or self.ppe_coefficients.shape[0] != cap:
                 self.ppe_coefficients = wp.zeros(max(cap, 1), dtype=float, device=self.device)
 
-    def _coefficient_buffer(self) -> wp.array:
-        # any float array when the cache is off (not written then)
-        return self.ppe_coefficients if self.ppe_coefficients is not None else self.rhs
-
-    def _ghost_buffer(self) -> wp.array:
-        # any float array without ghost-filled rows (neither written nor read then)
-        return self.ppe_ghost if self.ppe_ghost is not None else self.rhs
-
-    def _ghost_scale_buffer(self) -> wp.array:
-        # the air's extrapolation factors of ghost-filled rows; any float array without them (not touched then)
-        return self.ppe_ghost_scale if self.ppe_ghost_scale is not None else self.rhs
+    def _or_placeholder(self, array: wp.array | None) -> wp.array:
+        # an optional float buffer (the a_ij cache, the ghost rows' air weights and extrapolation factors), or any
+        # float array in its place when the option is off: the kernels neither write nor read it then
+        return array if array is not None else self.rhs
 
     # -- the graph path (CUDA) ------------------------------------------------------------------
     def _prepare_capture(self, n: int) -> None:
