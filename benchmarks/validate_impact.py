@@ -58,12 +58,25 @@ def impact_overrides(we: float, re: float, r_over_dx: float) -> list[str]:
     ]
 
 
+def body_sample(x: np.ndarray, dx: float) -> tuple[float, int, float]:
+    """The largest connected body of the fluid positions x (N, 3) [m], linked at 1.5 dx: its spread diameter [m]
+    (particles within 2 dx of the plate y = 0), the number of components and the body's share of the particles.
+    An empty x gives (0, 0, 0)."""
+    from dropsph_warp.metrics import connected_components, spread_diameter
+
+    if len(x) == 0:
+        return 0.0, 0, 0.0
+    labels, sizes = connected_components(x, 1.5 * dx)
+    body = spread_diameter(x[labels == 0], [0, 0, 0], [0, 1, 0], dx, 2.0, 3)
+    return body, len(sizes), float(sizes[0] / len(x))
+
+
 def impact(
     we: float, re: float, r_over_dx: float, device: str | None, t_end_over_tc: float = 3.0, extra: tuple = ()
 ) -> dict:
     """Run one impact and return beta_max, the correlation band and run statistics."""
     from dropsph_warp import Simulation
-    from dropsph_warp.metrics import beta_max_correlations, connected_components, spread_diameter
+    from dropsph_warp.metrics import beta_max_correlations, spread_diameter
 
     sim = Simulation.from_scene(
         SCENES / "droplet_on_plate.toml", device=device, overrides=[*impact_overrides(we, re, r_over_dx), *extra]
@@ -79,10 +92,11 @@ def impact(
             times.append(sim.time)
             x = sim.positions()
             diameters.append(spread_diameter(x, [0, 0, 0], [0, 1, 0], dx, 2.0, 3))
+            if len(x) == 0:
+                error = "every particle left the domain"
+                break
             if len(times) % 5 == 0:
-                labels, sizes = connected_components(x, 1.5 * dx)
-                body = spread_diameter(x[labels == 0], [0, 0, 0], [0, 1, 0], dx, 2.0, 3)
-                bodies.append((sim.time, body, len(sizes), sizes[0] / len(x)))
+                bodies.append((sim.time, *body_sample(x, dx)))
     except Exception as exc:  # a blow-up is a result of the study, reported in the table
         error = str(exc).splitlines()[0][:200]
     wall = time.perf_counter() - t0

@@ -7,6 +7,8 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
+
 import benchmarks.validate_impact as vi
 
 
@@ -20,3 +22,13 @@ def test_a_coarse_run_writes_its_row(tmp_path, monkeypatch):
     assert 0.0 < row["beta_max_body"] <= row["beta_max"] + 1e-9  # the largest body is part of all particles
     assert row["band_min"] < row["band_max"] and row["steps"] > 0
     assert row["body_history"] and all(0.0 <= b["body_fraction"] <= 1.0 for b in row["body_history"])
+
+
+def test_body_sample_of_two_drops_and_of_none():
+    dx = 1.0e-4
+    lattice = np.stack(np.meshgrid(*[np.arange(4) * dx] * 3, indexing="ij"), -1).reshape(-1, 3) + [0, 0.5 * dx, 0]
+    x = np.concatenate([lattice, lattice[:8] + [0, 20 * dx, 0]])  # a 64-particle body on the plate, 8 flying
+    body, components, fraction = vi.body_sample(x, dx)
+    assert components == 2 and math.isclose(fraction, 64 / 72)
+    assert body > 3 * dx  # the body's 4-particle-wide footprint
+    assert vi.body_sample(np.zeros((0, 3)), dx) == (0.0, 0, 0.0)  # all particles lost: no IndexError
