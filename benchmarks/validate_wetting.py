@@ -1,6 +1,7 @@
 """Sessile-drop validation of the contact angle (physics.md §5.3), 2D and 3D, no gravity.
 
     python -m benchmarks.validate_wetting [--device cuda:0] [--dim 2 3] [--r-over-dx 12] [--wetting contact_angle]
+        [--shift 0 0.25 0.5]
 
 A drop of the volume of a free drop of radius R0 = 2 mm (sigma = 0.07 N/m, mu = 0.05 Pa s, Oh = 0.13) starts
 on the plate as a spherical cap of angle theta_0 (the R0 lattice clipped by the plate, its rows at
@@ -10,7 +11,9 @@ it starts once above and once below theta_eq (the pairs of ``CASES``).  theta is
 the free-surface particles more than 2 supports above the wall, averaged over the last quarter of the run
 (the shape still rings), with the height/base (cap) estimate beside it; base radius a and height h are
 compared with the spherical-cap table (``metrics.spherical_cap_reference``).  Pass line: |theta - theta_eq|
-< 5 deg in 2D, < 3 deg in 3D.  Prints a table; writes benchmarks/results/wetting_<tag>.json and a plot.
+< 5 deg in 2D, < 3 deg in 3D.  ``--shift`` repeats the table with the start moved along the plate by those
+fractions of dx (how the drop's lattice sits on the wall's), which measures how robust each pass is.
+Prints a table; writes benchmarks/results/wetting_<tag>.json and a plot.
 """
 
 from __future__ import annotations
@@ -57,17 +60,19 @@ def box_size(theta0: float, dimension: int) -> tuple[float, float]:
     return side, volume / (2.0 * side if dimension == 2 else 4.0 * side * side)
 
 
-def start_block(theta0: float, dimension: int, dx: float) -> tuple[str, list[str]]:
+def start_block(theta0: float, dimension: int, dx: float, shift: float = 0.0) -> tuple[str, list[str]]:
     """The [[fluid]] table of the starting shape and its extra overrides: a clipped sphere with its lattice
-    rows at (k + 1/2) dx above the plate, or a flat box below BOX_BELOW."""
+    rows at (k + 1/2) dx above the plate, or a flat box below BOX_BELOW; ``shift`` [dx] moves it along the
+    plate (x), which changes how its lattice sits on the wall's."""
     radius = cap_radius(theta0, dimension)
     z = lambda v: "" if dimension == 2 else f", {v}"  # noqa: E731
     if theta0 < BOX_BELOW:
         side, height = box_size(theta0, dimension)
-        block = f'shape = "box"\nlower = [{-side}, 0.0{z(-side)}]\nupper = [{side}, {height}{z(side)}]\n'
+        x0 = shift * dx
+        block = f'shape = "box"\nlower = [{x0 - side}, 0.0{z(-side)}]\nupper = [{x0 + side}, {height}{z(side)}]\n'
         return block, []
     zc = round(-radius * math.cos(math.radians(theta0)) / dx) * dx  # centre on the lattice: rows at (k + 1/2) dx
-    block = f'shape = "sphere"\ncenter = [0.0, {zc}{z(0.0)}]\nradius = {radius}\n'
+    block = f'shape = "sphere"\ncenter = [{shift * dx}, {zc}{z(0.0)}]\nradius = {radius}\n'
     return block, ['numerics.initial_overlap="remove"']
 
 
@@ -97,21 +102,26 @@ def scene_overrides(theta_eq: float, theta0: float, dimension: int, r_over_dx: f
     return common
 
 
-def sessile_spec(theta_eq: float, theta0: float, dimension: int, r_over_dx: float, wetting: str, extra_overrides=()):
-    """The scene: sessile_2d.toml / droplet_on_plate.toml (3D) with the starting shape as its [[fluid]]."""
+def sessile_spec(
+    theta_eq: float, theta0: float, dimension: int, r_over_dx: float, wetting: str, extra_overrides=(), shift=0.0
+):
+    """The scene: sessile_2d.toml / droplet_on_plate.toml (3D) with the starting shape as its [[fluid]], moved by
+    ``shift`` [dx] along the plate."""
     from dropsph_warp.scene_parser import parse_scene_text
 
     path = SCENES / ("sessile_2d.toml" if dimension == 2 else "droplet_on_plate.toml")
     text = path.read_text()
     head, rest = text.split("[[fluid]]", 1)
     solids = rest[rest.index("[[solid]]") :]
-    block, extra = start_block(theta0, dimension, R0 / r_over_dx)
+    block, extra = start_block(theta0, dimension, R0 / r_over_dx, shift)
     text = f'{head}[[fluid]]\nname = "drop"\n{block}\n{solids}'
     overrides = [*scene_overrides(theta_eq, theta0, dimension, r_over_dx, wetting), *extra, *extra_overrides]
     return parse_scene_text(text, f"{path.name} (sessile start theta0 = {theta0:g})", overrides)
 
 
-def sessile(theta_eq, theta0, dimension, r_over_dx, wetting, device, duration_tc=9.0, samples=24, extra=()) -> dict:
+def sessile(
+    theta_eq, theta0, dimension, r_over_dx, wetting, device, duration_tc=9.0, samples=24, extra=(), shift=0.0
+) -> dict:
     """One relaxation: the time-averaged angle and cap geometry against the spherical-cap reference."""
     if theta0 < BOX_BELOW:
         theta0 = box_start_angle(theta0, dimension, R0 / r_over_dx)
@@ -123,7 +133,7 @@ def sessile(theta_eq, theta0, dimension, r_over_dx, wetting, device, duration_tc
         spherical_cap_reference,
     )
 
-    sim = Simulation(sessile_spec(theta_eq, theta0, dimension, r_over_dx, wetting, extra), device)
+    sim = Simulation(sessile_spec(theta_eq, theta0, dimension, r_over_dx, wetting, extra, shift), device)
     dx, h = sim.spec.numerics.particle_spacing, sim.spec.support_radius
     tau = math.sqrt(DENSITY * R0**3 / SIGMA)
     wall_p, wall_n = (0.0, 0.0, 0.0), (0.0, 1.0, 0.0)
@@ -154,6 +164,7 @@ def sessile(theta_eq, theta0, dimension, r_over_dx, wetting, device, duration_tc
         "theta_eq": float(theta_eq),
         "theta_start": float(theta0),
         "R0_over_dx": r_over_dx,
+        "shift_dx": float(shift),
         "wetting": wetting,
         "particles": sim.fluid_count,
         "theta_fit": theta,
@@ -212,6 +223,9 @@ def main(argv=None) -> int:
     ap.add_argument("--wetting", default="contact_angle", choices=["contact_angle", "contact_force"])
     ap.add_argument("--duration", type=float, default=9.0, help="capillary times tau_c per run")
     ap.add_argument("--cases", nargs="+", default=None, help="theta_eq:theta_start pairs (default: all ten)")
+    ap.add_argument(
+        "--shift", type=float, nargs="+", default=[0.0], help="start offsets along the plate [dx], one run each"
+    )
     ap.add_argument("--tag", default=None, help="results file suffix (default: the device kind)")
     ap.add_argument("--set", dest="extra", action="append", default=[], help="extra scene override KEY=VALUE")
     args = ap.parse_args(argv)
@@ -224,11 +238,14 @@ def main(argv=None) -> int:
     rows = []
     for dim in args.dim:
         for r_over_dx in args.r_over_dx:
-            for theta_eq, theta0 in cases:
-                row = sessile(theta_eq, theta0, dim, r_over_dx, args.wetting, device, args.duration, extra=args.extra)
+            for (theta_eq, theta0), shift in ((c, s) for s in args.shift for c in cases):
+                row = sessile(
+                    theta_eq, theta0, dim, r_over_dx, args.wetting, device, args.duration, extra=args.extra, shift=shift
+                )
                 rows.append(row)
                 print(
-                    f"{dim}D R0/dx={r_over_dx:g} theta_eq={theta_eq:g} from {theta0:g}: fit {row['theta_fit']:.1f} "
+                    f"{dim}D R0/dx={r_over_dx:g} shift {shift:g} dx theta_eq={theta_eq:g} from {theta0:g}: "
+                    f"fit {row['theta_fit']:.1f} "
                     f"+- {row['theta_fit_std']:.1f} (cap {row['theta_cap']:.1f}) a/a_ref {row['base_over_ref']:.3f} "
                     f"({row['steps']} steps, {row['wall_s']:.0f} s){' ERROR ' + row['error'] if row['error'] else ''}",
                     flush=True,
@@ -236,6 +253,7 @@ def main(argv=None) -> int:
     cols = [
         "dimension",
         "R0_over_dx",
+        "shift_dx",
         "theta_eq",
         "theta_start",
         "theta_fit",
@@ -252,9 +270,10 @@ def main(argv=None) -> int:
     print(markdown_table(rows, cols))
     for dim in args.dim:
         tol = 5.0 if dim == 2 else 3.0
-        errs = [abs(r["error_deg"]) for r in rows if r["dimension"] == dim]
-        ok = sum(e < tol for e in errs)
-        print(f"{dim}D: {ok} of {len(errs)} cases within {tol:g} deg")
+        for shift in args.shift:
+            errs = [abs(r["error_deg"]) for r in rows if r["dimension"] == dim and r["shift_dx"] == shift]
+            ok = sum(e < tol for e in errs)
+            print(f"{dim}D, start shifted {shift:g} dx: {ok} of {len(errs)} cases within {tol:g} deg")
     tag = args.tag or ("cuda" if wp.get_device(device).is_cuda else "cpu")
     out = write_json(
         RESULTS / f"wetting_{tag}.json", {"device": device_name(device), "wetting": args.wetting, "runs": rows}

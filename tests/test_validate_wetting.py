@@ -1,0 +1,31 @@
+"""benchmarks/validate_wetting.py, the sessile-drop table: the start shapes (and their shift along the plate) and a
+coarse, short run through the script's whole path (R0/dx 6, 0.3 capillary times: the path, not the physics)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import benchmarks.validate_wetting as vw
+
+
+def test_a_shifted_start_moves_along_the_plate_only():
+    dx = vw.R0 / 12
+    sphere, extra = vw.start_block(90.0, 2, dx, shift=0.5)
+    assert f"center = [{0.5 * dx}, 0.0]" in sphere and extra  # a clipped sphere drops its overlap
+    box, _ = vw.start_block(15.0, 2, dx, shift=0.25)
+    plain, _ = vw.start_block(15.0, 2, dx)
+    side, height = vw.box_size(15.0, 2)
+    assert f"lower = [{0.25 * dx - side}, 0.0]" in box and f"upper = [{0.25 * dx + side}, {height}]" in box
+    assert plain != box
+
+
+def test_a_coarse_table_writes_a_row_per_case_and_shift(tmp_path, monkeypatch):
+    monkeypatch.setattr(vw, "RESULTS", tmp_path)
+    argv = ["--device", "cpu", "--r-over-dx", "6", "--duration", "0.3", "--cases", "90:120", "--shift", "0", "0.5"]
+    assert vw.main([*argv, "--tag", "t"]) == 0
+    runs = json.loads((tmp_path / "wetting_t.json").read_text())["runs"]
+    assert [r["shift_dx"] for r in runs] == [0.0, 0.5]
+    for r in runs:
+        assert r["error"] is None and r["lost_particles"] == 0 and math.isfinite(r["theta_cap"])
+    assert runs[0]["particles"] > 50
