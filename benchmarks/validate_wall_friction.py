@@ -165,6 +165,8 @@ def plot(rows: list[dict], path) -> None:
         import matplotlib.pyplot as plt
     except ImportError:
         return
+    from dropsph_warp.io.atomic import atomic_open
+
     dims = sorted({r["dimension"] for r in rows})
     fig, axes = plt.subplots(1, len(dims), figsize=(5.5 * len(dims), 4.2), squeeze=False)
     for ax, dim in zip(axes[0], dims, strict=True):
@@ -180,7 +182,8 @@ def plot(rows: list[dict], path) -> None:
         ax.set_title(f"{dim}D sliding layer")
         ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    with atomic_open(path, "wb") as f:  # never a partial PNG
+        fig.savefig(f, format="png", dpi=120)
     plt.close(fig)
 
 
