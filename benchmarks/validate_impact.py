@@ -71,6 +71,30 @@ def body_sample(x: np.ndarray, dx: float) -> tuple[float, int, float]:
     return body, len(sizes), float(sizes[0] / len(x))
 
 
+SHEET_BANDS = ((0.0, 1.0), (1.0, 2.0), (2.0, 3.0))  # heights above the plate [dx] of the sheet profile
+
+
+def sheet_profile(x: np.ndarray, v: np.ndarray, dx: float) -> dict:
+    """Where the sheet rides: the particles between 0.5 and 0.8 of the wetted radius (the outermost particle within
+    2 dx of the plate y = 0), their count and mean radial speed [m/s] in the height bands SHEET_BANDS [dx].  A sheet
+    on a no-slip wall has most particles in the first band, moving slowest; one riding above the wall, few there."""
+    if len(x) == 0:
+        return {"radius_dx": 0.0, "bands": []}
+    r = np.hypot(x[:, 0], x[:, 2])
+    u_r = (x[:, 0] * v[:, 0] + x[:, 2] * v[:, 2]) / np.maximum(r, 1e-30)
+    y = x[:, 1] / dx
+    near = y < 2.0
+    radius = float(r[near].max()) if near.any() else 0.0
+    sheet = (r > 0.5 * radius) & (r < 0.8 * radius)
+    bands = []
+    for lo, hi in SHEET_BANDS:
+        mine = sheet & (y >= lo) & (y < hi)
+        bands.append(
+            {"y_dx": [lo, hi], "count": int(mine.sum()), "u_r": float(u_r[mine].mean()) if mine.any() else None}
+        )
+    return {"radius_dx": radius / dx, "bands": bands}
+
+
 def impact(
     we: float, re: float, r_over_dx: float, device: str | None, t_end_over_tc: float = 3.0, extra: tuple = ()
 ) -> dict:
@@ -84,7 +108,7 @@ def impact(
     dx = sim.spec.numerics.particle_spacing
     t_end = t_end_over_tc * DIAMETER / SPEED
     t0 = time.perf_counter()
-    times, diameters, bodies = [], [], []
+    times, diameters, bodies, sheets = [], [], [], []
     error = None
     try:
         while sim.time < t_end - 1e-12:
@@ -97,6 +121,7 @@ def impact(
                 break
             if len(times) % 5 == 0:
                 bodies.append((sim.time, *body_sample(x, dx)))
+                sheets.append(sheet_profile(x, sim.velocities(), dx))
     except Exception as exc:  # a blow-up is a result of the study, reported in the table
         error = str(exc).splitlines()[0][:200]
     wall = time.perf_counter() - t0
@@ -132,8 +157,8 @@ def impact(
         "error": error,
         "diameter_history_mm": [float(x * 1e3) for x in d],
         "body_history": [
-            {"t_ms": t * 1e3, "body_diameter_mm": b * 1e3, "components": c, "body_fraction": float(f)}
-            for t, b, c, f in bodies
+            {"t_ms": t * 1e3, "body_diameter_mm": b * 1e3, "components": c, "body_fraction": float(f), "sheet": sh}
+            for (t, b, c, f), sh in zip(bodies, sheets, strict=True)
         ],
     }
 

@@ -32,3 +32,20 @@ def test_body_sample_of_two_drops_and_of_none():
     assert components == 2 and math.isclose(fraction, 64 / 72)
     assert body > 3 * dx  # the body's 4-particle-wide footprint
     assert vi.body_sample(np.zeros((0, 3)), dx) == (0.0, 0, 0.0)  # all particles lost: no IndexError
+
+
+def test_sheet_profile_tells_a_sheet_on_the_wall_from_one_riding_above_it():
+    dx = 1.0e-4
+    grid = np.stack(np.meshgrid(np.arange(-40, 41), np.arange(3), np.arange(-40, 41), indexing="ij"), -1).reshape(-1, 3)
+    for lift, first in ((0.5, 0), (1.25, 1)):  # rows at 0.5, 1.5, 2.5 dx, or lifted to 1.25, 2.25, 3.25 dx
+        x = (grid + [0, lift, 0]) * dx
+        r = np.hypot(x[:, 0], x[:, 2])
+        v = np.zeros_like(x)
+        v[:, 0], v[:, 2] = x[:, 0] / np.maximum(r, 1e-30) * x[:, 1] / dx, x[:, 2] / np.maximum(r, 1e-30) * x[:, 1] / dx
+        prof = vi.sheet_profile(x, v, dx)
+        assert math.isclose(prof["radius_dx"], 40.0 * math.sqrt(2.0), rel_tol=1e-6)
+        counts = [b["count"] for b in prof["bands"]]
+        assert counts[first] > 0 and (first == 0 or counts[0] == 0)  # lifted: nobody in the first band
+        speeds = [b["u_r"] for b in prof["bands"] if b["u_r"] is not None]
+        assert speeds == sorted(speeds)  # u_r = y / dx grows with height
+    assert vi.sheet_profile(np.zeros((0, 3)), np.zeros((0, 3)), dx) == {"radius_dx": 0.0, "bands": []}
