@@ -238,18 +238,27 @@ def main(argv=None) -> int:
     rows = []
     for dim in args.dim:
         for r_over_dx in args.r_over_dx:
-            for (theta_eq, theta0), shift in ((c, s) for s in args.shift for c in cases):
-                row = sessile(
-                    theta_eq, theta0, dim, r_over_dx, args.wetting, device, args.duration, extra=args.extra, shift=shift
-                )
-                rows.append(row)
-                print(
-                    f"{dim}D R0/dx={r_over_dx:g} shift {shift:g} dx theta_eq={theta_eq:g} from {theta0:g}: "
-                    f"fit {row['theta_fit']:.1f} "
-                    f"+- {row['theta_fit_std']:.1f} (cap {row['theta_cap']:.1f}) a/a_ref {row['base_over_ref']:.3f} "
-                    f"({row['steps']} steps, {row['wall_s']:.0f} s){' ERROR ' + row['error'] if row['error'] else ''}",
-                    flush=True,
-                )
+            for shift in args.shift:
+                for theta_eq, theta0 in cases:
+                    row = sessile(
+                        theta_eq,
+                        theta0,
+                        dim,
+                        r_over_dx,
+                        args.wetting,
+                        device,
+                        args.duration,
+                        extra=args.extra,
+                        shift=shift,
+                    )
+                    rows.append(row)
+                    print(
+                        f"{dim}D R0/dx={r_over_dx:g} shift {shift:g} dx theta_eq={theta_eq:g} from {theta0:g}: "
+                        f"fit {row['theta_fit']:.1f} +- {row['theta_fit_std']:.1f} (cap {row['theta_cap']:.1f}) "
+                        f"a/a_ref {row['base_over_ref']:.3f} ({row['steps']} steps, {row['wall_s']:.0f} s)"
+                        f"{' ERROR ' + row['error'] if row['error'] else ''}",
+                        flush=True,
+                    )
     cols = [
         "dimension",
         "R0_over_dx",
