@@ -225,7 +225,7 @@ def main(argv=None) -> int:
         "wall_s",
     ]
     print(markdown_table(runs, cols))
-    tag = args.tag or ("cpu" if (args.device or "cpu").startswith("cpu") else "gpu")
+    tag = args.tag or ("cuda" if wp.get_device(args.device).is_cuda else "cpu")  # the default device may be CUDA
     out = write_json(RESULTS / f"wall_friction_{tag}.json", {"device": device_name(args.device), "runs": runs})
     plot(runs, out.with_suffix(".png"))
     print(f"wrote {out}")
