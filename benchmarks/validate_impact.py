@@ -10,14 +10,16 @@ the colour normals, which a sessile drop sees as non-wetting, README "Wetting"; 
 differs by < 10 % between the two, because its lamella floats: see README "Where the model still misses").
 The Reynolds numbers keep K = sqrt(We) Re^(1/4) < 57.7 (deposition, no splashing) and stay where the
 Laplace-pressure model is stable (mu / sqrt(rho sigma dx) >= ~0.1, see README "Surface tension").  D(t) is
-measured every 0.1 ms with ``metrics.spread_diameter`` (particles within 2 dx of the plate) until 3 D0 / U;
+measured every 0.1 ms with ``metrics.spread_diameter`` (particles within 2 dx of the plate) until 3 D0 / U
+(``--t-end``);
 beta_max is its maximum.  Beside it, every 0.5 ms, the same diameter of the largest connected body alone (link
 1.5 dx, ``metrics.connected_components``): ``beta_max_body``, with the number of components and the body's share of
 the particles, since single particles shed by the lamella or left on the wall count in beta_max but are no
 droplets at this resolution (a diagnostic; the pass line stays on beta_max).  Pass line: beta_max inside the band
 of the three correlations of ``metrics.beta_max_correlations`` (Pasandideh-Fard 1996, Laan 2014, Scheller &
 Bousfield 1995), widened by +-dx / D0 (the diameter is measured to a particle), and increasing with We.  Prints a
-table and writes benchmarks/results/impact_<device>.json.
+table and writes benchmarks/results/impact_<device>.json, rewritten every 0.5 ms of a run with its row so far
+(marked partial), so a run cut off by a time limit keeps what it reached.
 """
 
 from __future__ import annotations
@@ -96,11 +98,20 @@ def sheet_profile(x: np.ndarray, v: np.ndarray, dx: float) -> dict:
 
 
 def impact(
-    we: float, re: float, r_over_dx: float, device: str | None, t_end_over_tc: float = 3.0, extra: tuple = ()
+    we: float,
+    re: float,
+    r_over_dx: float,
+    device: str | None,
+    t_end_over_tc: float = 3.0,
+    extra: tuple = (),
+    on_progress=None,
 ) -> dict:
-    """Run one impact and return beta_max, the correlation band and run statistics."""
+    """Run one impact until t_end_over_tc D0 / U and return beta_max, the correlation band and run statistics.
+
+    ``on_progress(row)``, if given, is called with the row as it stands (``"partial": True``) after every body
+    sample (0.5 ms), so that a long run cut off by a time limit keeps what it reached."""
     from dropsph_warp import Simulation
-    from dropsph_warp.metrics import beta_max_correlations, spread_diameter
+    from dropsph_warp.metrics import spread_diameter
 
     sim = Simulation.from_scene(
         SCENES / "droplet_on_plate.toml", device=device, overrides=[*impact_overrides(we, re, r_over_dx), *extra]
@@ -110,6 +121,10 @@ def impact(
     t0 = time.perf_counter()
     times, diameters, bodies, sheets = [], [], [], []
     error = None
+
+    def row(partial: bool) -> dict:
+        return impact_row(we, re, r_over_dx, sim, dx, times, diameters, bodies, sheets, error, t0, partial)
+
     try:
         while sim.time < t_end - 1e-12:
             sim.advance(1.0e-4)
@@ -122,8 +137,17 @@ def impact(
             if len(times) % 5 == 0:
                 bodies.append((sim.time, *body_sample(x, dx)))
                 sheets.append(sheet_profile(x, sim.velocities(), dx))
+                if on_progress is not None:
+                    on_progress(row(partial=True))
     except Exception as exc:  # a blow-up is a result of the study, reported in the table
         error = str(exc).splitlines()[0][:200]
+    return row(partial=False)
+
+
+def impact_row(we, re, r_over_dx, sim, dx, times, diameters, bodies, sheets, error, t0, partial) -> dict:
+    """The result row of an impact run from its samples so far (see :func:`impact`)."""
+    from dropsph_warp.metrics import beta_max_correlations
+
     wall = time.perf_counter() - t0
     d = np.asarray(diameters) if diameters else np.zeros(1)
     beta = float(d.max() / DIAMETER)
@@ -133,6 +157,8 @@ def impact(
     k = math.sqrt(we) * re**0.25
     return {
         "case": "impact",
+        "partial": partial,
+        "t_end_ms": float(times[-1] * 1e3) if times else 0.0,
         "We": we,
         "Re": re,
         "K_splash": k,
@@ -170,6 +196,7 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", nargs="+", default=[f"{w:g}:{r:g}" for w, r in DEFAULT_CASES], help="We:Re pairs")
     ap.add_argument("--tag", default=None, help="results file suffix (default: the device kind)")
     ap.add_argument("--set", dest="extra", nargs="*", default=[], help="further scene overrides (key=value)")
+    ap.add_argument("--t-end", type=float, default=3.0, help="end of each run in D0 / U (default 3, i.e. 12 ms)")
     args = ap.parse_args(argv)
     import warp as wp
 
@@ -182,7 +209,10 @@ def main(argv=None) -> int:
     for r_over_dx in args.r_over_dx:
         for case in args.cases:
             we, re = (float(v) for v in case.split(":"))
-            row = impact(we, re, r_over_dx, device, extra=tuple(args.extra))
+            write = lambda partial: write_json(  # noqa: E731
+                path, {"device": device_name(device), "overrides": args.extra, "runs": [*rows, partial]}
+            )
+            row = impact(we, re, r_over_dx, device, args.t_end, tuple(args.extra), on_progress=write)
             rows.append(row)
             print(
                 f"We={we:g} Re={re:g} R/dx={r_over_dx:g}: beta_max={row['beta_max']:.3f} "

@@ -8,6 +8,7 @@ import json
 import math
 
 import numpy as np
+import pytest
 
 import benchmarks.validate_impact as vi
 
@@ -22,6 +23,28 @@ def test_a_coarse_run_writes_its_row(tmp_path, monkeypatch):
     assert 0.0 < row["beta_max_body"] <= row["beta_max"] + 1e-9  # the largest body is part of all particles
     assert row["band_min"] < row["band_max"] and row["steps"] > 0
     assert row["body_history"] and all(0.0 <= b["body_fraction"] <= 1.0 for b in row["body_history"])
+    assert row["partial"] is False and math.isclose(row["t_end_ms"], 12.0, rel_tol=1e-6)  # 3 D0 / U
+
+
+def test_a_run_cut_short_keeps_its_partial_rows(tmp_path, monkeypatch):
+    seen = []
+    row = vi.impact(30.0, 200.0, 4.0, "cpu", t_end_over_tc=0.3, on_progress=seen.append)  # 1.2 ms
+    assert row["partial"] is False and math.isclose(row["t_end_ms"], 1.2, rel_tol=1e-6)
+    assert len(seen) == 2 and all(r["partial"] for r in seen)  # one row per body sample, at 0.5 and 1.0 ms
+    assert [round(r["t_end_ms"], 6) for r in seen] == [0.5, 1.0]
+    assert [len(r["body_history"]) for r in seen] == [1, 2] and len(row["body_history"]) == 2
+    # the script rewrites its JSON with the running row: cut off mid-run, the file still holds it
+    monkeypatch.setattr(vi, "RESULTS", tmp_path)
+
+    def cut_off(*args, on_progress, **kwargs):
+        on_progress(seen[0])
+        raise TimeoutError  # what a time limit does to the run
+
+    monkeypatch.setattr(vi, "impact", cut_off)
+    with pytest.raises(TimeoutError):
+        vi.main(["--device", "cpu", "--r-over-dx", "4", "--cases", "30:200", "--tag", "cut"])
+    (kept,) = json.loads((tmp_path / "impact_cut.json").read_text())["runs"]
+    assert kept["partial"] is True and kept["t_end_ms"] == seen[0]["t_end_ms"]
 
 
 def test_body_sample_of_two_drops_and_of_none():
