@@ -10,7 +10,9 @@
    smooth over the whole neighbourhood of a surface particle.
 2. ``compute_surface_curvature``: at each free-surface particle the divergence of that field by the
    renormalised (first-order consistent) SPH gradient over the fluid neighbours on its side (n_j . n_i > 0:
-   not the far face of a thin sheet),
+   not the far face of a thin sheet) whose normal has a direction (|grad c| at least DIRECTION_MIN of a flat
+   surface's: the mid-plane of a sheet three particles thick has none, and its round-off unit normals made the
+   flat faces of such a sheet read the curvature of its rims),
 
        kappa = tr(G L),  G = sum_j V (n_j - n_i) (x) grad W_ij,  L = (sum_j V (x_j - x_i) (x) grad W_ij)^-1,
 
@@ -27,9 +29,10 @@
 
 ``"surface_layer"`` (the estimator before session 7): kappa = (d - 1) sum_j V (n_j - n_i).grad W_ij /
 sum_j V (x_j - x_i).grad W_ij over the neighbours of the surface layer (|n| > threshold), with the support-h
-normals of ``compute_normals``.  Its rows disagree (outer / middle / inner row 1.47 / 1.03 / 0.44 of the
-exact curvature on a relaxed 2D drop at R/dx = 20) and its mean drifts with resolution (Laplace pressure
-1.043 / 0.967 / 0.929 at R/dx = 20 / 30 / 40).
+normals of ``compute_normals`` (the far face of a sheet thinner than h counts: the flat faces of a sheet three
+particles thick read kappa dx ~ 0.1 in 3D, 0.3 in 2D).  Its rows disagree (outer / middle / inner row 1.47 / 1.03
+/ 0.44 of the exact curvature on a relaxed 2D drop at R/dx = 20) and its mean drifts with resolution (Laplace
+pressure 1.043 / 0.967 / 0.929 at R/dx = 20 / 30 / 40).
 
 Both estimators take fluid neighbours only (a wall is handled by the wetting terms).
 """
@@ -47,6 +50,9 @@ SMALL_RADIUS = 0.6
 WIDE_MIN_FRACTION = 0.5  # |grad c| below this fraction of a flat surface's: a sheet thinner than ~2h, fall back
 WIDE_SUPPORT_RATIO = 2.0  # H / h of the colour function behind the normals (1.5 is noisier: 2D R/dx 20 std x1.3)
 DET_MIN = 0.02  # smallest |det L^-1| renormalised (a half space gives 0.25 in 2D, 0.125 in 3D; a sheet ~0)
+# a wide normal under this fraction of a flat surface's |grad c| has no direction (its unit vector is round-off:
+# the mid-plane of a sheet three particles thick, where the two faces' gradients cancel)
+DIRECTION_MIN = 0.05
 
 
 def flat_surface_gradient(support: float, dimension: int) -> float:
@@ -226,7 +232,9 @@ def compute_surface_curvature(
                     div_x -= wp.dot(rij, gw)
             if wide_ok:
                 wj = unit_or_zero(wide_normal[j])
-                if wp.dot(wj, wi) > 0.0:  # this side of the liquid: not the far face of a thin sheet
+                # this side of the liquid (not the far face of a thin sheet), and a normal with a direction
+                directed = wp.length(wide_normal[j]) > wide_min * (DIRECTION_MIN / WIDE_MIN_FRACTION)
+                if wp.dot(wj, wi) > 0.0 and directed:
                     moment += wp.outer(-rij, gw)
                     grad_n += wp.outer(wj - wi, gw)
                     w = cubic_w(r, params.support, params.kernel_norm)

@@ -13,6 +13,7 @@ from scipy.spatial import cKDTree
 from dropsph_warp import Simulation
 from dropsph_warp.kernels.curvature import (
     DET_MIN,
+    DIRECTION_MIN,
     SMALL_RADIUS,
     WIDE_MIN_FRACTION,
     WIDE_SUPPORT_RATIO,
@@ -57,9 +58,11 @@ def curvature_twin(x, fs, normals, dx, h, volume, dim, threshold=0.5):
     grad_c *= volume
     length = np.where(near, np.linalg.norm(grad_c, axis=1), 0.0)
     nhat = np.where(near[:, None] & (length[:, None] > 1e-30), -grad_c / np.maximum(length, 1e-300)[:, None], 0.0)
-    wide_ok = length > WIDE_MIN_FRACTION * flat_surface_gradient(wide, dim)
+    flat = flat_surface_gradient(wide, dim)
+    wide_ok = length > WIDE_MIN_FRACTION * flat
     gw = volume * (cubic_dw_host(r, h, dim) / r)[:, None] * d  # grad_i W_ij, d = x_i - x_j
-    side = np.einsum("ka,ka->k", nhat[j], nhat[i]) > 0.0  # this side of the liquid
+    # this side of the liquid, neighbours whose normal has a direction
+    side = (np.einsum("ka,ka->k", nhat[j], nhat[i]) > 0.0) & (length[j] > DIRECTION_MIN * flat)
     moment = np.einsum("ka,kb->kab", -d, gw) * side[:, None, None]
     grad_n = np.einsum("ka,kb->kab", nhat[j] - nhat[i], gw) * side[:, None, None]
     m = np.zeros((n, 3, 3))
@@ -210,3 +213,37 @@ def test_thin_sheet_falls_back_to_the_layer_estimate():
     # the rims read a curvature of order 1 / (2 dx), the faces none
     assert np.median(np.abs(got[rim])) * dx > 0.1
     assert np.abs(got[face]).max() * dx < 0.05
+
+
+def test_mid_plane_of_a_three_particle_sheet_does_not_bend_its_faces():
+    """A 3D sheet three particles thick: its mid-plane has |grad c| ~ 0 by symmetry, so the direction of its wide
+    normal is round-off.  Counted on the faces' side (before DIRECTION_MIN) it made the flat faces read kappa dx ~ 0.85,
+    more than the rims' 2 / e, and the sheet had no Taylor-Culick drive (sigma_eff 0.57 -> 0.80 with the fix,
+    benchmarks/validate_sheet_retraction.py).  What the faces still read (~0.1) is the surface-layer fallback
+    counting the far face (documented in kernels/curvature.py)."""
+    dx, half, e = 1e-4, 2e-3, 3e-4
+    sim = Simulation(
+        load_scene(
+            "square_relaxation_2d.toml",
+            f"numerics.particle_spacing={dx}",
+            "scene.dimension=3",
+            "numerics.support_ratio=2.5",
+            "physics.gravity=[0.0, 0.0, 0.0]",
+            f"fluid.0.lower=[{-half}, {-e / 2}, {-half}]",
+            f"fluid.0.upper=[{half}, {e / 2}, {half}]",
+            f"domain.lower=[{-2 * half}, {-2 * half}, {-2 * half}]",
+            f"domain.upper=[{2 * half}, {2 * half}, {2 * half}]",
+        ),
+        "cpu",
+    )
+    sim.step(dt=1.0e-9)
+    term = next(t for t in sim.solver.terms if t.name == "surface_tension_laplace_pressure")
+    x = sim.positions()
+    kappa = term.raw_pressure.numpy()[: sim.fluid_count] / sim.spec.physics.surface_tension
+    fs = sim.free_surface().astype(bool)
+    inner = (np.abs(x[:, 0]) < half - 8 * dx) & (np.abs(x[:, 2]) < half - 8 * dx)
+    face = fs & inner & (np.abs(x[:, 1]) > 0.5 * dx)
+    rim = fs & (np.abs(x[:, 0]) > half - dx) & (np.abs(x[:, 2]) < half - 8 * dx)
+    assert face.sum() >= 200 and rim.sum() >= 20
+    assert np.abs(kappa[face]).max() * dx < 0.15  # nearly flat (was 0.85)
+    assert np.median(kappa[rim]) * e / 2 > 0.5  # the rim, a half cylinder of radius ~e / 2, reads ~2 / e
