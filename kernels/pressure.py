@@ -39,7 +39,13 @@ sum_j V (p_j - p_i + lambda_i (p_i - p0)) grad W_ij over the particles present (
 Near the free surface the support is truncated and the Laplacian is no longer exact for a linear
 field: sum_j a_ij (p_i - p_j) = -m_i . grad p with the first moment m_i = sum_j a_ij (x_j - x_i).
 The lagged correction  b_i -= m_i . (grad p)_i^{n-1}  restores it (m_i = 0 for a full support, walls
-counted as present because their ghosts continue the field linearly).
+counted as present because their ghosts continue the field linearly).  A ghost-filled surface row takes it at half
+weight (``GHOST_LAGGED_WEIGHT``): its pressure is free (not a Dirichlet value), so the explicit lag feeds the row's
+own previous gradient back with a gain of order |m_i| / (a_ii dx) > 1 for a mode alternating between neighbours, and
+the pressure of a spreading ghost-filled sheet rang from step to step (2D cylinder impact: 98-100% of the large
+pressures changed sign every step from 2 ms on, |p| up to 11 kPa; 3D impact at R/dx 16: 78%, and the time-step
+collapses of the ghost-filled impacts).  At half weight: no ringing (0-0.8%), the 2D ghost-filled drop unchanged
+(Laplace 0.9934, T/T_R 1.046 at R/dx 20); without the term at all the 2D impact sheet sheds particles.
 """
 
 import warp as wp
@@ -52,6 +58,8 @@ wp.set_module_options({"enable_backward": False})
 
 # depth d_s of the free surface beyond a ghost-filled surface particle [spacings]: where the air's pressure p0 holds
 GHOST_SURFACE_DEPTH = wp.constant(0.5)
+# weight of the lagged truncation correction in a ghost-filled surface row (module docstring: at 1 it rings)
+GHOST_LAGGED_WEIGHT = wp.constant(0.5)
 
 
 @wp.func
@@ -188,13 +196,13 @@ def _make_compute_ppe_system(rows: bool):
                 g = scale * g
                 ppe_ghost_scale[i] = scale
                 # the truncated density of a surface particle is no compression; the lagged moment term keeps
-                # p_i = p_air for a linear pressure field, as in the interior rows near the surface
+                # p_i = p_air for a linear pressure field, as in the interior rows near the surface (at half weight)
                 compression = wp.max(particle_density[i] / rho0 - 1.0, 0.0)
                 ppe_rhs[i] = (
                     -rho0 * div / dt
                     + density_relaxation * rho0 * compression / (dt * density_dt)
                     + wall
-                    - wp.dot(moment, grad_prev)
+                    - GHOST_LAGGED_WEIGHT * wp.dot(moment, grad_prev)
                     + g * p_air
                 )
                 ppe_diag[i] = wp.max(diag + g, 1.0e-30)

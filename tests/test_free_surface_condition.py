@@ -182,3 +182,21 @@ def test_morris_wall_velocity_against_its_twin(cap, height, depth, beta):
     np.testing.assert_allclose(got, expected, rtol=1e-5)
     rest, _ = _one_pair_viscosity(0.0, height, depth)
     np.testing.assert_allclose(got, beta * rest, rtol=1e-5)
+
+
+def test_ghost_filled_sheet_pressure_does_not_ring():
+    """The lagged truncation correction of a ghost-filled row at full weight fed the row's own previous gradient back
+    with a gain above 1: the spreading sheet's pressure changed sign every step (98-100% of the pressures above a
+    fifth of the largest, |p| up to 11 kPa, from 2 ms on).  At GHOST_LAGGED_WEIGHT = 1/2 it does not (measured
+    0-0.8%, |p| < 2 kPa)."""
+    sim = _cylinder_impact(GHOST)
+    sim.advance(2.0e-3)
+    history = []
+    for _ in range(6):
+        sim.step()
+        history.append(sim.pressure()[np.argsort(sim.ids())])
+    p = np.array(history)
+    large = np.abs(p[:-1]) > 0.2 * np.abs(p).max()
+    flips = np.mean((np.sign(p[:-1]) != np.sign(p[1:]))[large])
+    assert flips < 0.1, f"{flips:.0%} of the large pressures change sign every step"
+    assert np.abs(p).max() < 4.0e3  # Pa; the drop's dynamic pressure rho U^2 / 2 is 500 Pa
