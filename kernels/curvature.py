@@ -212,6 +212,7 @@ def compute_surface_curvature(
     # renormalised-gradient sums of the wide normals (stored as -grad c: |grad c| tells a sheet thinner than 2h)
     wide_ok = use_wide != 0 and wp.length(wide_normal[i]) > wide_min
     wi = unit_or_zero(wide_normal[i])
+    direction_min = wide_min * (DIRECTION_MIN / WIDE_MIN_FRACTION)  # |grad c| a neighbour's normal needs
     moment = wp.mat33(0.0)
     grad_n = wp.mat33(0.0)
     offset = float(0.0)
@@ -231,10 +232,13 @@ def compute_surface_curvature(
                     div_n += wp.dot(nj / lj - nhat_i, gw)
                     div_x -= wp.dot(rij, gw)
             if wide_ok:
-                wj = unit_or_zero(wide_normal[j])
-                # this side of the liquid (not the far face of a thin sheet), and a normal with a direction
-                directed = wp.length(wide_normal[j]) > wide_min * (DIRECTION_MIN / WIDE_MIN_FRACTION)
-                if wp.dot(wj, wi) > 0.0 and directed:
+                # a normal with a direction, on this side of the liquid (not the far face of a thin sheet)
+                wide_j = wide_normal[j]
+                length_j = wp.length(wide_j)
+                wj = wp.vec3(0.0)
+                if length_j > direction_min:
+                    wj = wide_j / length_j
+                if wp.dot(wj, wi) > 0.0:
                     moment += wp.outer(-rij, gw)
                     grad_n += wp.outer(wj - wi, gw)
                     w = cubic_w(r, params.support, params.kernel_norm)
