@@ -47,3 +47,21 @@ def write_json(path: Path, data) -> Path:
     with atomic_open(path, "w") as f:
         json.dump(data, f, indent=2)
     return path
+
+
+def save_png(fig, path: Path, dpi: int = 100) -> None:
+    """Save a matplotlib figure as PNG atomically (never a partial file) and close it."""
+    import matplotlib.pyplot as plt
+
+    with atomic_open(path, "wb") as f:
+        fig.savefig(f, format="png", dpi=dpi)
+    plt.close(fig)
+
+
+def init_device(device: str | None) -> str:
+    """Initialise Warp quietly and return the device to run on (``device`` or Warp's default)."""
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.init()
+    return device or str(wp.get_device())

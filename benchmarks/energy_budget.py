@@ -33,7 +33,7 @@ import time
 
 import numpy as np
 
-from benchmarks.common import RESULTS, device_name, markdown_table, write_json
+from benchmarks.common import RESULTS, device_name, init_device, markdown_table, save_png, write_json
 
 STAGES = ("forces", "pressure", "wall")
 
@@ -221,8 +221,6 @@ def plot(rows: list[dict], path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from dropsph_warp.io.atomic import atomic_open
-
     fig, axes = plt.subplots(1, len(rows), figsize=(4.6 * len(rows), 3.8), squeeze=False)
     for ax, r in zip(axes[0], rows, strict=True):
         t = [1e3 * h["t_s"] for h in r["history"]]
@@ -237,9 +235,7 @@ def plot(rows: list[dict], path) -> None:
         ax.set_ylabel(f"energy [{r['reference']['unit']}]")
         ax.legend(fontsize=6)
     fig.tight_layout()
-    with atomic_open(path, "wb") as f:
-        fig.savefig(f, format="png", dpi=100)
-    plt.close(fig)
+    save_png(fig, path)
 
 
 def main(argv=None) -> int:
@@ -253,9 +249,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     import warp as wp
 
-    wp.config.quiet = True
-    wp.init()
-    device = args.device or str(wp.get_device())
+    device = init_device(args.device)
     rows = []
     for case in args.cases:
         row = run_case(case, device, args.samples, args.duration, args.extra)
