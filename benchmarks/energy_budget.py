@@ -14,7 +14,8 @@ pressure work exceeds it gains energy from the numerics.
 
 Cases (2D free and sessile drops at R0/dx = 12 as in benchmarks/validate_wetting, R0 = 2 mm, sigma = 0.07 N/m,
 mu = 0.05 Pa s; 3D impact as in benchmarks/validate_impact):
-- ``free:A``: a free drop set oscillating by the strain u = A (x, -y) [1/s]; reference: its initial KE.
+- ``free:A``: a free drop set oscillating by the strain u = A (x, -y) [1/s]; reference: its initial KE
+  (``kinetic_energy_0``).
 - ``sessile:THETA_EQ:THETA_0[:A]``: a drop started as the THETA_0 cap on a THETA_EQ plate (wall images), optionally
   strained by A; reference: the surface energy released from the THETA_0 cap to the THETA_EQ cap,
   sigma [L_lv - cos(theta_eq) L_sl] (the most the pressure can convert into motion).
@@ -93,9 +94,10 @@ def strain(sim, rate: float) -> None:
 
 def cap_surface_energy(theta_deg: float, theta_eq_deg: float, sigma: float, r0: float) -> float:
     """sigma [L_lv - cos(theta_eq) L_sl] of the 2D circular cap of angle theta holding the area of the r0 disk [J/m]."""
-    t = math.radians(theta_deg)
-    radius = r0 * math.sqrt(math.pi / (t - math.sin(t) * math.cos(t)))
-    return sigma * (2.0 * radius * t - math.cos(math.radians(theta_eq_deg)) * 2.0 * radius * math.sin(t))
+    from dropsph_warp.metrics import spherical_cap_reference
+
+    base, _, radius = spherical_cap_reference(theta_deg, 2, r0)
+    return sigma * (2.0 * radius * math.radians(theta_deg) - math.cos(math.radians(theta_eq_deg)) * 2.0 * base)
 
 
 def box_surface_energy(half_width: float, height: float, theta_eq_deg: float, sigma: float) -> float:
@@ -127,7 +129,7 @@ def build_case(case: str, device: str, extra: list[str]):
         ]
         sim = Simulation(parse_scene_text(text, "laplace_2d.toml (free drop)", overrides), device, graph=False)
         strain(sim, rate)
-        return sim, tau, {"initial_kinetic_energy": None, "unit": "J/m"}
+        return sim, tau, {"unit": "J/m"}  # the reference is the row's kinetic_energy_0
     if kind == "sessile":
         theta_eq, theta0 = float(args[0]), float(args[1])
         rate = float(args[2]) if len(args) > 2 else 0.0
@@ -171,8 +173,6 @@ def run_case(case: str, device: str, samples: int, duration: float | None, extra
         interval = duration / samples
     ledger = EnergyLedger(sim)
     ke0 = ledger.kinetic_energy()
-    if reference.get("initial_kinetic_energy", 0) is None:
-        reference["initial_kinetic_energy"] = ke0
     history = []
     error = None
     t0 = time.perf_counter()
