@@ -40,6 +40,18 @@ def _simulation(theta_eq: float, theta_rel: float, dim: int, r_over_dx: float, w
     return Simulation(spec, device, graph=False)
 
 
+def rest_impulse(sim) -> tuple[float, float, np.ndarray]:
+    """Zero the velocities and take one PROBE_DT step: the x force on the right half (x > x_c) and on all the liquid
+    [N/m in 2D, N in 3D], and the right half's mask."""
+    x = sim.positions()
+    sim.set_velocities(np.zeros_like(x))
+    sim.step(dt=PROBE_DT)
+    v = sim.velocities()
+    right = x[:, 0] > x[:, 0].mean()
+    mass = float(sim.model.params.mass)
+    return mass * float(v[right, 0].sum()) / PROBE_DT, mass * float(v[:, 0].sum()) / PROBE_DT, right
+
+
 def probe(
     theta_rel: float,
     theta_new: list[float],
@@ -58,7 +70,6 @@ def probe(
     rest.advance(settle_tc * vw.TAU_C)
     state = rest.state_dict()
     dx = rest.spec.numerics.particle_spacing
-    mass = float(rest.model.params.mass)
     base = spherical_cap_reference(theta_rel, dim, vw.R0)[0]
     line = 1.0 if dim == 2 else 2.0 * base  # the right half's line projected on the cut plane [m]
     half_line = 1.0 if dim == 2 else math.pi * base  # the right half's line length [m]
@@ -68,13 +79,7 @@ def probe(
     for theta in [float(theta_rel), *[float(t) for t in theta_new if float(t) != float(theta_rel)]]:
         sim = _simulation(theta, theta_rel, dim, r_over_dx, wetting, device)
         sim.load_state_dict(state)
-        x = sim.positions()
-        sim.set_velocities(np.zeros_like(x))
-        sim.step(dt=PROBE_DT)
-        v = sim.velocities()
-        right = x[:, 0] > x[:, 0].mean()
-        force = mass * float(v[right, 0].sum()) / PROBE_DT
-        total = mass * float(v[:, 0].sum()) / PROBE_DT
+        force, total, right = rest_impulse(sim)
         fs = sim.free_surface() != 0
         surface_p = float(sim.pressure()[right & fs].sum())
         row = {

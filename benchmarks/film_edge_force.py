@@ -30,9 +30,8 @@ import numpy as np
 from benchmarks import validate_sheet_retraction as vsr
 from benchmarks import validate_wetting as vw
 from benchmarks.common import RESULTS, device_name, init_device, markdown_table, save_png, write_json
+from benchmarks.contact_line_force import FIXED, rest_impulse
 
-PROBE_DT = 1.0e-6  # s: short enough that nothing but the pressure impulse moves the particles
-FIXED = ("numerics.step_retries=0", "numerics.frame_graph=false")
 HALF_LENGTH = 20  # [dx]: the film's half-length along x (3D: 16)
 HALF_WIDTH_3D = 12  # [dx]: the 3D strip's half-width along z
 
@@ -61,17 +60,6 @@ def film_spec(layers: int, theta: float, dim: int, r_over_dx: float, wetting: st
     return parse_scene_text(text, f"{path.name} (film of {layers} layers)", overrides)
 
 
-def rest_impulse(sim) -> tuple[float, float]:
-    """Zero the velocities, take one PROBE_DT step; the x force on the right half and on all [N (3D) or N/m (2D)]."""
-    x = sim.positions()
-    sim.set_velocities(np.zeros_like(x))
-    sim.step(dt=PROBE_DT)
-    v = sim.velocities()
-    right = x[:, 0] > x[:, 0].mean()
-    mass = float(sim.model.params.mass)
-    return mass * float(v[right, 0].sum()) / PROBE_DT, mass * float(v[:, 0].sum()) / PROBE_DT
-
-
 def film_edge(
     layers: int,
     theta: float,
@@ -90,7 +78,7 @@ def film_edge(
     if relax_s > 0.0:
         sim.advance(relax_s)
     edge = 1.0 if dim == 2 else 2.0 * HALF_WIDTH_3D * dx  # the right half's edge length [m]
-    force, total = rest_impulse(sim)
+    force, total, _ = rest_impulse(sim)
     young = young_force(theta)
     return {
         "dimension": dim,
@@ -120,7 +108,7 @@ def free_sheet(layers: int, r_over_dx: float = 12.0, relax_s: float = 2.0e-4, de
     sim = Simulation.from_scene(vsr.SCENES / "square_relaxation_2d.toml", device=device, overrides=overrides)
     if relax_s > 0.0:
         sim.advance(relax_s)
-    force, total = rest_impulse(sim)
+    force, total, _ = rest_impulse(sim)
     return {
         "layers": int(layers),
         "force_per_edge": force,
