@@ -1,7 +1,7 @@
 """Energy budget of the ISPH step: where the kinetic energy of a run comes from and where it goes.
 
     python -m benchmarks.energy_budget [--device cuda:0] [--cases free:60 sessile:90:60 impact:50:500:12]
-        [--samples 12] [--set KEY=VALUE ...]
+        [--samples 12] [--set KEY=VALUE ...]   (also rect:0.2[:0.2], a free 5:1 rectangle)
 
 Each step changes the kinetic energy KE = sum 1/2 m |u|^2 in three stages (dropsph_warp/solver.py): the
 prediction u* = u + dt a (viscosity, gravity and body forces: "forces"), the pressure correction
@@ -16,6 +16,8 @@ Cases (2D free and sessile drops at R0/dx = 12 as in benchmarks/validate_wetting
 mu = 0.05 Pa s; 3D impact as in benchmarks/validate_impact):
 - ``free:A``: a free drop set oscillating by the strain u = A (x, -y) [1/s]; reference: its initial KE
   (``kinetic_energy_0``).
+- ``rect:ASPECT[:MU]``: a free 2D rectangle of the R0 disk's area, height / width = ASPECT, viscosity MU [Pa s]
+  (default 0.05), relaxing towards the disk; reference: the surface energy its perimeter releases on the way.
 - ``sessile:THETA_EQ:THETA_0[:A]``: a drop started as the THETA_0 cap on a THETA_EQ plate (wall images), optionally
   strained by A; reference: the surface energy released from the THETA_0 cap to the THETA_EQ cap,
   sigma [L_lv - cos(theta_eq) L_sl] (the most the pressure can convert into motion).
@@ -105,6 +107,11 @@ def box_surface_energy(half_width: float, height: float, theta_eq_deg: float, si
     return sigma * (2.0 * height + 2.0 * half_width - math.cos(math.radians(theta_eq_deg)) * 2.0 * half_width)
 
 
+def rect_surface_energy(width: float, height: float, sigma: float) -> float:
+    """sigma times the perimeter of a free 2D rectangle [J/m]."""
+    return sigma * 2.0 * (width + height)
+
+
 def build_case(case: str, device: str, extra: list[str]):
     """(simulation, sample interval [s], reference dict) of one case string."""
     from benchmarks import validate_impact as vi
@@ -130,6 +137,27 @@ def build_case(case: str, device: str, extra: list[str]):
         sim = Simulation(parse_scene_text(text, "laplace_2d.toml (free drop)", overrides), device, graph=False)
         strain(sim, rate)
         return sim, tau, {"unit": "J/m"}  # the reference is the row's kinetic_energy_0
+    if kind == "rect":
+        aspect = float(args[0]) if args else 0.2
+        mu = float(args[1]) if len(args) > 1 else vw.VISCOSITY
+        dx = vw.R0 / 12.0
+        width = math.sqrt(math.pi * vw.R0**2 / aspect)  # the area of the R0 disk
+        height = aspect * width
+        overrides = [
+            f"numerics.particle_spacing={dx}",
+            f"physics.viscosity={mu}",
+            f"physics.surface_tension={vw.SIGMA}",
+            f"fluid.0.lower=[{-width / 2}, {-height / 2}]",
+            f"fluid.0.upper=[{width / 2}, {height / 2}]",
+            f"domain.lower=[{-6 * vw.R0}, {-6 * vw.R0}]",
+            f"domain.upper=[{6 * vw.R0}, {6 * vw.R0}]",
+            *fixed,
+        ]
+        sim = Simulation.from_scene(
+            vw.SCENES / "square_relaxation_2d.toml", device=device, overrides=overrides, graph=False
+        )
+        released = rect_surface_energy(width, height, vw.SIGMA) - vw.SIGMA * 2.0 * math.pi * vw.R0
+        return sim, 0.5 * tau, {"surface_energy_released": released, "aspect": aspect, "viscosity": mu, "unit": "J/m"}
     if kind == "sessile":
         theta_eq, theta0 = float(args[0]), float(args[1])
         rate = float(args[2]) if len(args) > 2 else 0.0
@@ -163,7 +191,9 @@ def build_case(case: str, device: str, extra: list[str]):
             "unit": "J",
         }
         return sim, 0.5e-3, ref
-    raise ValueError(f"--cases: {case!r} is not free:A, sessile:THETA_EQ:THETA_0[:A] or impact:WE:RE:R_OVER_DX")
+    raise ValueError(
+        f"--cases: {case!r} is not free:A, rect:ASPECT[:MU], sessile:THETA_EQ:THETA_0[:A] or impact:WE:RE:R_OVER_DX"
+    )
 
 
 def run_case(case: str, device: str, samples: int, duration: float | None, extra: list[str]) -> dict:

@@ -4,6 +4,7 @@ feed it energy, and the sessile reference energy is least at the equilibrium ang
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 
@@ -38,3 +39,21 @@ def test_the_cap_surface_energy_is_least_at_the_equilibrium_angle(theta_eq):
 def test_a_bad_case_is_named():
     with pytest.raises(ValueError, match="'spin:3'"):
         eb.build_case("spin:3", "cpu", [])
+
+
+def test_the_rectangle_case_closes_and_names_its_released_energy():
+    """rect:ASPECT:MU (a free 5:1 rectangle relaxing towards the disk): the ledger closes over a short run and the
+    reference is the perimeter's surface energy above the disk's (the README reports the long run: its pressure work
+    exceeds that reference several times)."""
+    row = eb.run_case("rect:0.2:0.2", "cpu", 2, 0.05 * eb_tau(), [])
+    assert row["error"] is None and row["steps"] > 0
+    released = row["reference"]["surface_energy_released"]
+    assert released == pytest.approx(0.07 * (2 * (7.927e-3 + 1.585e-3) - 2 * math.pi * 2e-3), rel=1e-3)
+    assert abs(row["closure"]) < 1e-6 * max(abs(row["work_pressure"]), 1e-12) + 1e-15
+    assert row["work_pressure"] > 0.0  # the rims start to retract: surface energy becomes motion
+
+
+def eb_tau() -> float:
+    from benchmarks import validate_wetting as vw
+
+    return vw.TAU_C
