@@ -49,6 +49,13 @@ def write_json(path: Path, data) -> Path:
     return path
 
 
+def write_results(folder: Path, stem: str, tag: str, result, plot) -> Path:
+    """Write ``folder/<stem>_<tag>.json`` and, by ``plot(result, path)``, its PNG beside it; return the JSON path."""
+    out = write_json(folder / f"{stem}_{tag}.json", result)
+    plot(result, folder / f"{stem}_{tag}.png")
+    return out
+
+
 def save_png(fig, path: Path, dpi: int = 100) -> None:
     """Save a matplotlib figure as PNG atomically (never a partial file) and close it."""
     import matplotlib.pyplot as plt

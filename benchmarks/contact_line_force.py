@@ -27,7 +27,7 @@ import time
 import numpy as np
 
 from benchmarks import validate_wetting as vw
-from benchmarks.common import RESULTS, device_name, init_device, markdown_table, save_png, write_json
+from benchmarks.common import RESULTS, device_name, init_device, markdown_table, save_png, write_results
 
 PROBE_DT = 1.0e-6  # s: short enough that nothing but the pressure impulse moves the particles
 FIXED = ("numerics.step_retries=0", "numerics.frame_graph=false")
@@ -170,8 +170,7 @@ def main(argv=None) -> int:
     ]
     print(markdown_table(table, list(table[0])))
     tag = args.tag or ("cuda" if "cuda" in device else "cpu")
-    out = write_json(RESULTS / f"contact_line_force_{tag}.json", result)
-    plot(result, RESULTS / f"contact_line_force_{tag}.png")
+    out = write_results(RESULTS, "contact_line_force", tag, result, plot)
     print(f"wrote {out} ({result['wall_s']:.0f} s)")
     return 0
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from benchmarks import validate_sheet_retraction as vsr
 from benchmarks import validate_wetting as vw
-from benchmarks.common import RESULTS, device_name, init_device, markdown_table, save_png, write_json
+from benchmarks.common import RESULTS, device_name, init_device, markdown_table, save_png, write_results
 from benchmarks.contact_line_force import FIXED, rest_impulse
 
 HALF_LENGTH = 20  # [dx]: the film's half-length along x (3D: 16)
@@ -199,8 +199,7 @@ def main(argv=None) -> int:
             f"{1e3 * s['young']:.1f}, ratio {s['ratio']:.3f}"
         )
     tag = args.tag or ("cuda" if "cuda" in device else "cpu")
-    out = write_json(RESULTS / f"film_edge_force_{tag}.json", result)
-    plot(result, RESULTS / f"film_edge_force_{tag}.png")
+    out = write_results(RESULTS, "film_edge_force", tag, result, plot)
     print(f"wrote {out} ({result['wall_s']:.0f} s)")
     return 0
 

@@ -9,6 +9,7 @@ import math
 import pytest
 
 import benchmarks.energy_budget as eb
+from benchmarks import validate_wetting as vw
 
 
 def test_the_ledger_closes_and_a_free_drop_only_loses_energy(tmp_path, monkeypatch):
@@ -45,15 +46,9 @@ def test_the_rectangle_case_closes_and_names_its_released_energy():
     """rect:ASPECT:MU (a free 5:1 rectangle relaxing towards the disk): the ledger closes over a short run and the
     reference is the perimeter's surface energy above the disk's (the README reports the long run: its pressure work
     exceeds that reference several times)."""
-    row = eb.run_case("rect:0.2:0.2", "cpu", 2, 0.05 * eb_tau(), [])
+    row = eb.run_case("rect:0.2:0.2", "cpu", 2, 0.05 * vw.TAU_C, [])
     assert row["error"] is None and row["steps"] > 0
     released = row["reference"]["surface_energy_released"]
     assert released == pytest.approx(0.07 * (2 * (7.927e-3 + 1.585e-3) - 2 * math.pi * 2e-3), rel=1e-3)
     assert abs(row["closure"]) < 1e-6 * max(abs(row["work_pressure"]), 1e-12) + 1e-15
     assert row["work_pressure"] > 0.0  # the rims start to retract: surface energy becomes motion
-
-
-def eb_tau() -> float:
-    from benchmarks import validate_wetting as vw
-
-    return vw.TAU_C
