@@ -111,7 +111,10 @@ def _isph_stages(spec: SceneSpec) -> list[PlanStage]:
 def _shifting_note(spec: SceneSpec) -> str:
     band = spec.numerics.shifting_surface_band
     where = "within the support" if band is None else f"within {band:g} dx"
-    note = f"Lind 2012, A = {spec.numerics.shifting:g}, tangential only {where} of the free surface"
+    if spec.numerics.shifting_surface_normal == "surface":
+        note = f"Lind 2012, A = {spec.numerics.shifting:g}, tangential to the free surface {where} of it"
+    else:  # the normal removed is the shift's own direction (kernels/shifting.py)
+        note = f"Lind 2012, A = {spec.numerics.shifting:g}, none {where} of the free surface"
     if spec.numerics.shifting_repulsion > 0.0:
         note += f"; Xu 2009 close-pair shift, C = {spec.numerics.shifting_repulsion:g}"
     return note

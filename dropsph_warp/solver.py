@@ -290,6 +290,7 @@ class Solver(FrameGraphSolver):
                     self.spec.numerics.shifting,
                     self.spec.shifting_surface_distance,
                     self.spec.numerics.shifting_repulsion,
+                    int(self.spec.numerics.shifting_surface_normal == "surface"),
                     self.scalars,
                 ],
                 [state_out.particle_x],

@@ -116,6 +116,9 @@ class NumericsSpec:
     the normal component of their shift [-]; None (the default) is the whole kernel support.  1.5 (the first row
     under the surface) together with ``free_surface_scan_radius = 1.5`` keeps a free 5:1 rectangle from bursting
     into jets (README "Free rectangles"; see :mod:`dropsph_warp.kernels.shifting`).
+    shifting_surface_normal: the normal a shift within that band loses: ``"own"`` (the particle's own grad C, the
+    default; the Fickian shift is -grad C, so nothing of it is left there) or ``"surface"`` (Lind et al. 2012: the
+    kernel-weighted normal of the free-surface neighbours, so the shift along the surface remains).
     curvature_weight: weight w of Akinci's curvature term relative to cohesion (1 = as published) [-].
     curvature_estimator: the Laplace-pressure model's curvature, ``"wide_normal"`` (the renormalised divergence
     of a colour-field normal of support 2h, carried to the surface; see :mod:`dropsph_warp.kernels.curvature`)
@@ -167,6 +170,7 @@ class NumericsSpec:
     free_surface_scan_radius: float = 1.0
     shifting_surface_band: float | None = None
     shifting_repulsion: float = 0.0
+    shifting_surface_normal: str = "own"
     curvature_weight: float = 1.0
     curvature_estimator: str = "surface_layer"
     thin_sheet_faces: bool = True

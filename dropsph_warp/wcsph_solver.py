@@ -292,6 +292,7 @@ class WcsphSolver(FrameGraphSolver):
                     self.spec.numerics.shifting,
                     self.spec.shifting_surface_distance,
                     self.spec.numerics.shifting_repulsion,
+                    int(self.spec.numerics.shifting_surface_normal == "surface"),
                     self.scalars,
                 ],
                 [state_out.particle_x],

@@ -16,12 +16,21 @@ C U dt rbar^2 sum_j x_ij / |x_ij|^3 over the fluid and wall neighbours (rbar the
 normal removal and the cap: unlike grad C it grows without bound for close pairs, so rows squeezed to ~0.5 dx
 along buckle into the gaps between them.
 
+``surface_normal`` (``numerics.shifting_surface_normal``) picks the normal that is removed.  0 (``"own"``, the
+default): the particle's own grad C.  The Fickian shift is -grad C itself, so that removal leaves nothing: within
+the band (by default every particle with a free-surface neighbour in its support, ~45% of a drop of R = 12 dx)
+only the close-pair shift acts.  1 (``"surface"``, Lind et al. 2012's tangential shift): the free surface's own
+normal, the kernel-weighted mean of the unit grad C of the free-surface particles within the band (the particle's
+own included when it is one), so a particle under the surface keeps the part of -grad C along the surface -- a
+row lifted off a wall or squeezed along it is evened out there too.
+
 U is the step's maximum speed (as Xu et al. 2009), not the particle's own: stagnation points, where
 |u_i| -> 0, are where particles pile up along streamlines and shifting is needed most."""
 
 import warp as wp
 
 from .params import SphParams, row_kernel_pair
+from .sph_kernels import cubic_w
 from .step import DT, MAX_SPEED
 
 wp.set_module_options({"enable_backward": False})
@@ -42,6 +51,7 @@ def _make_apply_shifting(rows: bool):
         coefficient: float,
         surface_band: float,
         repulsion: float,
+        surface_normal: int,
         scalars: wp.array(dtype=wp.float64),
         # outputs
         particle_x: wp.array(dtype=wp.vec3),
@@ -59,6 +69,7 @@ def _make_apply_shifting(rows: bool):
         # distances from the step's start positions, the configuration grad C and the neighbour list belong to
         # (particle_x is being shifted in place by the other threads)
         xi = particle_x_start[i]
+        surface_n = wp.vec3(0.0)  # surface_normal 1: kernel-weighted unit grad C of the free-surface neighbours
         push = wp.vec3(0.0)
         distance_sum = float(0.0)
         count = float(0.0)
@@ -69,7 +80,15 @@ def _make_apply_shifting(rows: bool):
             j = neighbor_index[k]
             if j < params.fluid_count:
                 if particle_free_surface[j] != 0:
-                    if surface_band >= params.support:  # the default band: no position read
+                    if surface_normal == 1:
+                        r_s = wp.length(xi - particle_x_start[j])
+                        if r_s < surface_band:
+                            near = 1
+                            gj = particle_color_grad[j]
+                            gjl = wp.length(gj)
+                            if gjl > 0.0:
+                                surface_n += cubic_w(r_s, params.support, params.kernel_norm) * gj / gjl
+                    elif surface_band >= params.support:  # the default band: no position read
                         near = 1
                     elif wp.length(xi - particle_x_start[j]) < surface_band:
                         near = 1
@@ -83,6 +102,8 @@ def _make_apply_shifting(rows: bool):
             k += stride * params.neighbor_stride
         if wp.static(rows):
             near = wp.tile_extract(wp.tile_max(wp.tile(near)), 0)
+            if surface_normal == 1:
+                surface_n = wp.tile_extract(wp.tile_sum(wp.tile(surface_n, preserve_type=True)), 0)
             if repulsion > 0.0:
                 push = wp.tile_extract(wp.tile_sum(wp.tile(push, preserve_type=True)), 0)
                 distance_sum = wp.tile_extract(wp.tile_sum(wp.tile(distance_sum)), 0)
@@ -98,9 +119,15 @@ def _make_apply_shifting(rows: bool):
                 mean_distance = distance_sum / count
                 dr = dr + repulsion * max_speed * dt * mean_distance * mean_distance * push
             if near != 0:
-                gl = wp.length(grad_c)
+                normal = grad_c
+                if surface_normal == 1:
+                    gl = wp.length(grad_c)
+                    if particle_free_surface[i] != 0 and gl > 0.0:
+                        surface_n += cubic_w(0.0, params.support, params.kernel_norm) * grad_c / gl
+                    normal = surface_n
+                gl = wp.length(normal)
                 if gl > 0.0:
-                    n = grad_c / gl
+                    n = normal / gl
                     dr = dr - wp.dot(dr, n) * n
             cap = 0.1 * params.spacing
             dl = wp.length(dr)

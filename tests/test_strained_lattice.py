@@ -1,5 +1,6 @@
 """The free-surface band options (numerics.free_surface_scan_radius, numerics.shifting_surface_band) and the
-close-pair shift (numerics.shifting_repulsion).
+close-pair shift (numerics.shifting_repulsion), and the normal a near-surface shift loses
+(numerics.shifting_surface_normal).
 
 A 5:1 rectangle relaxing to a disk has its lattice strained into rows ~2 dx apart at one capillary time; the
 default umbrella scan (radius dx) flags interior particles in the gaps as free surface, Marrone's radius (1.5 dx)
@@ -96,6 +97,36 @@ def test_shifting_surface_band_frees_the_rows_below_the_first():
     np.testing.assert_array_equal(dy_band[first], dy[first])  # the row under the surface: tangential either way
 
 
+def _moved(*overrides: str) -> tuple[np.ndarray, np.ndarray]:
+    """Displacement [dx] in one step of the jittered block translating at 0.1 m/s, and each particle's depth [dx]."""
+    sim = _block(*overrides)
+    d = sim.state_dict()
+    d["x"][:, :2] += np.random.default_rng(3).uniform(-0.1, 0.1, size=(len(d["x"]), 2)) * DX
+    d["v"][:, 0] = 0.1
+    sim.load_state_dict(d)
+    before = sim.positions().astype(np.float64)
+    sim.step(dt=1.0e-5)
+    depth = (np.abs(before[:, 1]).max() - np.abs(before[:, 1])) / DX
+    return (sim.positions().astype(np.float64) - before)[:, :2] / DX, depth
+
+
+def test_surface_normal_keeps_the_tangential_shift_under_the_surface():
+    """The default removes the shift's component along the particle's own grad C, which is the whole Fickian
+    shift: within a support of the surface (depth < 3 dx here) particles move exactly as without shifting.
+    numerics.shifting_surface_normal = "surface" removes the free surface's normal instead (vertical here), so
+    they shift along the surface and hardly across it."""
+    unshifted, depth = _moved("numerics.shifting=0")
+    own, _ = _moved()
+    surface, _ = _moved('numerics.shifting_surface_normal="surface"')
+    near = depth < 2.5
+    assert near.sum() >= 100 and (~near).sum() >= 50
+    np.testing.assert_array_equal(own[near], unshifted[near])
+    assert np.abs(own[~near] - unshifted[~near]).max() > 1e-4  # the interior does shift
+    shift = surface[near] - unshifted[near]
+    assert np.median(np.abs(shift[:, 0])) > 1e-4  # along the surface
+    assert np.median(np.abs(shift[:, 1])) < 0.2 * np.median(np.abs(shift[:, 0]))  # hardly across it
+
+
 def _closest_pair_after_step(*overrides: str) -> tuple[float, float]:
     """(before, after) distance [dx] of a pair squeezed to 0.4 dx in the middle of a block translating at 0.1 m/s."""
     sim = _block(*overrides)
@@ -129,6 +160,7 @@ def test_shifting_repulsion_parts_a_close_pair():
         "numerics.shifting_surface_band=6",
         'numerics.shifting_surface_band="x"',
         "numerics.shifting_repulsion=-1",
+        'numerics.shifting_surface_normal="wall"',
     ],
 )
 def test_band_options_reject_bad_values(override):
