@@ -278,6 +278,8 @@ def main(argv=None) -> int:
     device = args.device or str(wp.get_device())
     cases = [tuple(float(v) for v in c.split(":")) for c in args.cases] if args.cases else CASES
     rows = []
+    tag = args.tag or ("cuda" if wp.get_device(device).is_cuda else "cpu")
+    path = RESULTS / f"wetting_{tag}.json"
     for dim in args.dim:
         for r_over_dx in args.r_over_dx:
             for shift in args.shift:
@@ -299,6 +301,8 @@ def main(argv=None) -> int:
                         shift=shift,
                     )
                     rows.append(row)
+                    # each row as it ends: a run cut short by a time limit keeps what it finished
+                    write_json(path, {"device": device_name(device), "wetting": args.wetting, "runs": rows})
                     print(
                         f"{dim}D R0/dx={r_over_dx:g} shift {shift:g} dx theta_eq={theta_eq:g} from {theta0:g}: "
                         f"fit {row['theta_fit']:.1f} +- {row['theta_fit_std']:.1f} (cap {row['theta_cap']:.1f}) "
@@ -333,10 +337,7 @@ def main(argv=None) -> int:
             errs = [abs(r["error_deg"]) for r in rows if r["dimension"] == dim and r["shift_dx"] == shift]
             ok = sum(e < tol for e in errs)
             print(f"{dim}D, start shifted {shift:g} dx: {ok} of {len(errs)} cases within {tol:g} deg")
-    tag = args.tag or ("cuda" if wp.get_device(device).is_cuda else "cpu")
-    out = write_json(
-        RESULTS / f"wetting_{tag}.json", {"device": device_name(device), "wetting": args.wetting, "runs": rows}
-    )
+    out = write_json(path, {"device": device_name(device), "wetting": args.wetting, "runs": rows})
     plot(rows, RESULTS / f"wetting_{tag}.png")
     print(f"wrote {out}")
     return 0
