@@ -68,9 +68,8 @@ def test_umbrella_scan_radius_decides_whether_strained_rows_are_surface():
     assert marrone.sum() <= 0.75 * default.sum()
 
 
-def _normal_shift(*overrides: str) -> tuple[np.ndarray, np.ndarray]:
-    """|vertical shift| of one step of a jittered block translating at 0.1 m/s along x, and each particle's
-    depth under the top or bottom surface [dx]."""
+def _moved(*overrides: str) -> tuple[np.ndarray, np.ndarray]:
+    """Displacement [dx] in one step of the jittered block translating at 0.1 m/s, and each particle's depth [dx]."""
     sim = _block(*overrides)
     d = sim.state_dict()
     d["x"][:, :2] += np.random.default_rng(3).uniform(-0.1, 0.1, size=(len(d["x"]), 2)) * DX
@@ -78,8 +77,14 @@ def _normal_shift(*overrides: str) -> tuple[np.ndarray, np.ndarray]:
     sim.load_state_dict(d)
     before = sim.positions().astype(np.float64)
     sim.step(dt=1.0e-5)
-    moved = sim.positions().astype(np.float64) - before
     depth = (np.abs(before[:, 1]).max() - np.abs(before[:, 1])) / DX
+    return (sim.positions().astype(np.float64) - before)[:, :2] / DX, depth
+
+
+def _normal_shift(*overrides: str) -> tuple[np.ndarray, np.ndarray]:
+    """|vertical shift| [dx] of one step of a jittered block translating at 0.1 m/s along x, and each particle's
+    depth under the top or bottom surface [dx] (see :func:`_moved`)."""
+    moved, depth = _moved(*overrides)
     return np.abs(moved[:, 1]), depth
 
 
@@ -95,19 +100,6 @@ def test_shifting_surface_band_frees_the_rows_below_the_first():
     # vertical movement, the jittered lattice's grad C not being exactly vertical)
     assert np.median(dy_band[rows]) > 2.5 * np.median(dy[rows])
     np.testing.assert_array_equal(dy_band[first], dy[first])  # the row under the surface: tangential either way
-
-
-def _moved(*overrides: str) -> tuple[np.ndarray, np.ndarray]:
-    """Displacement [dx] in one step of the jittered block translating at 0.1 m/s, and each particle's depth [dx]."""
-    sim = _block(*overrides)
-    d = sim.state_dict()
-    d["x"][:, :2] += np.random.default_rng(3).uniform(-0.1, 0.1, size=(len(d["x"]), 2)) * DX
-    d["v"][:, 0] = 0.1
-    sim.load_state_dict(d)
-    before = sim.positions().astype(np.float64)
-    sim.step(dt=1.0e-5)
-    depth = (np.abs(before[:, 1]).max() - np.abs(before[:, 1])) / DX
-    return (sim.positions().astype(np.float64) - before)[:, :2] / DX, depth
 
 
 def test_surface_normal_keeps_the_tangential_shift_under_the_surface():
