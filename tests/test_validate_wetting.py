@@ -45,3 +45,20 @@ def test_a_bad_duration_is_named(capsys):
     with pytest.raises(SystemExit):
         vw.main(["--duration", "long"])
     assert "--duration: 'long'" in capsys.readouterr().err
+
+
+def test_contact_line_speed_writes_its_history(tmp_path, monkeypatch):
+    """benchmarks/contact_line_speed.py: a short coarse run writes one row per sample with finite angle, base and
+    both speeds, and the Cox-Voinov speed has the sign of theta - theta_eq."""
+    from benchmarks import contact_line_speed as cls
+
+    monkeypatch.setattr(cls, "RESULTS", tmp_path)
+    argv = ["--device", "cpu", "--r-over-dx", "6", "--duration", "0.25", "--theta-eq", "60", "--theta0", "90"]
+    assert cls.main([*argv, "--tag", "t"]) == 0
+    result = json.loads((tmp_path / "contact_line_speed_t.json").read_text())
+    rows = result["rows"]
+    assert len(rows) == 4 and (tmp_path / "contact_line_speed_t.png").stat().st_size > 0
+    for r in rows:
+        assert all(math.isfinite(r[k]) for k in ("theta_cap", "base_over_dx", "line_speed", "cox_voinov_speed"))
+        assert (r["cox_voinov_speed"] > 0) == (r["theta_cap"] > 60.0)
+    assert cls.cox_voinov_speed(90.0, 60.0, 1e-3, 1e-5) > 0 > cls.cox_voinov_speed(30.0, 60.0, 1e-3, 1e-5)
