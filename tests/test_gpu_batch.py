@@ -12,7 +12,7 @@ SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "gpu_batch.sh"
 def test_script_parses_and_documents_its_parts():
     subprocess.run(["bash", "-n", str(SCRIPT)], check=True)
     text = SCRIPT.read_text()
-    for part in ("st3d", "speed", "drops", "frontier", "impact", "base"):
+    for part in ("st3d", "speed", "drops", "frontier", "impact", "wetting3d", "base"):
         assert f"#   {part}" in text and f"    {part})" in text
 
 
