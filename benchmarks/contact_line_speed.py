@@ -27,9 +27,11 @@ SAMPLES_PER_TAU = 16
 
 
 def cox_voinov_speed(theta_deg: float, theta_eq_deg: float, base: float, slip: float) -> float:
-    """Line speed [m/s] the Cox-Voinov law allows at apparent angle theta (positive: advancing)."""
-    t, e = math.radians(theta_deg), math.radians(theta_eq_deg)
-    return vw.SIGMA * (t**3 - e**3) / (9.0 * vw.VISCOSITY * math.log(max(base, 2.0 * slip) / slip))
+    """Line speed [m/s] the Cox-Voinov law allows at apparent angle theta [deg] (positive: advancing), for this
+    benchmark's sigma and mu (:func:`dropsph_warp.metrics.cox_voinov_speed`)."""
+    from dropsph_warp.metrics import cox_voinov_speed as speed
+
+    return speed(math.radians(theta_deg), math.radians(theta_eq_deg), base, vw.SIGMA, vw.VISCOSITY, slip)
 
 
 def line_history(theta_eq, theta0, dimension, r_over_dx, duration_tc, device, extra=()) -> list[dict]:

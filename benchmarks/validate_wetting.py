@@ -337,9 +337,8 @@ def main(argv=None) -> int:
             errs = [abs(r["error_deg"]) for r in rows if r["dimension"] == dim and r["shift_dx"] == shift]
             ok = sum(e < tol for e in errs)
             print(f"{dim}D, start shifted {shift:g} dx: {ok} of {len(errs)} cases within {tol:g} deg")
-    out = write_json(path, {"device": device_name(device), "wetting": args.wetting, "runs": rows})
-    plot(rows, RESULTS / f"wetting_{tag}.png")
-    print(f"wrote {out}")
+    plot(rows, RESULTS / f"wetting_{tag}.png")  # the JSON is complete since the last row
+    print(f"wrote {path}")
     return 0
 
 

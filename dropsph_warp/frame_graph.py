@@ -29,6 +29,7 @@ from .guards import BACKOFF, MAX_STEP_DISPLACEMENT, RECOVERY, nonfinite_message
 from .kernels import density as dk
 from .kernels import free_surface as fk
 from .kernels import guards as gk
+from .kernels import shifting as sk
 from .kernels import step as stk
 from .model import State
 from .neighbors import NeighborList, grid_dim_for
@@ -207,6 +208,30 @@ class FrameGraphSolver:
         )
         self._launch(stk.compute_time_step, 1, [self.maxima, limits], [self.scalars, self.flags])
         return ctx
+
+    def _shift_particles(self, state_in: State, state_out: State, lists: list, p) -> None:
+        """Particle shifting (kernels/shifting.py), the last stage of an ISPH and a WCSPH step, if on."""
+        if not self.shifting:
+            return
+        num = self.spec.numerics
+        self._launch(
+            sk.apply_shifting,
+            self.model.fluid_count,
+            [
+                state_in.particle_x,
+                state_out.particle_v,
+                self.color_grad,
+                state_out.particle_free_surface,
+                *lists,
+                p,
+                num.shifting,
+                self.spec.shifting_surface_distance,
+                num.shifting_repulsion,
+                int(num.shifting_surface_normal == "surface"),
+                self.scalars,
+            ],
+            [state_out.particle_x],
+        )
 
     def _host_forces(self, state_in: State, state_out: State, dt: float | None, dt_cap: float, dt_scale: float):
         """A host-driven step up to its dt: the requested dt, cap and back-off into ``scalars``, the solver's

@@ -596,9 +596,24 @@ def _solve(rhs, theta0: float, t_end: float, **kwargs):
     return solve_ivp(rhs, (0.0, t_end), [theta0], rtol=1e-8, atol=1e-10, **kwargs)
 
 
+def cox_voinov_speed(
+    theta: float,
+    theta_eq: float,
+    base_radius: float,
+    sigma: float,
+    viscosity: float,
+    slip_length: float | None = None,
+    log_ratio: float | None = None,
+) -> float:
+    """Contact-line speed U [m/s] (> 0 spreading) the Cox-Voinov law allows at the apparent angle ``theta`` [rad]:
+    theta^3 - theta_eq^3 = 9 (mu U / sigma) ln(a / lambda), with a = ``base_radius`` [m] and lambda = ``slip_length``
+    [m], or a fixed ``log_ratio`` = ln(L / lambda) [-]; sigma [N/m], mu = ``viscosity`` [Pa s]."""
+    ln = log_ratio if log_ratio is not None else math.log(max(base_radius / slip_length, 1.0 + 1.0e-9))
+    return sigma / viscosity * (theta**3 - theta_eq**3) / (9.0 * ln)
+
+
 def _cox_voinov_rhs(theta_eq: float, dimension: int, R0: float, sigma: float, viscosity: float, slip_length, log_ratio):
     """d theta / dt [rad/s] of the quasi-static Cox-Voinov relaxation (see cox_voinov_relaxation)."""
-    te3 = theta_eq**3
 
     def base(t: float) -> float:
         return spherical_cap_reference(math.degrees(t), dimension, R0)[0]
@@ -608,8 +623,7 @@ def _cox_voinov_rhs(theta_eq: float, dimension: int, R0: float, sigma: float, vi
         a = base(t)
         step = 1.0e-6
         da_dt = (base(t + step) - base(t - step)) / (2.0 * step)  # < 0: a flatter cap has a wider base
-        ln = log_ratio if log_ratio is not None else math.log(max(a / slip_length, 1.0 + 1.0e-9))
-        speed = sigma / viscosity * (t**3 - te3) / (9.0 * ln)  # line speed U = da/dt [m/s], > 0 spreading
+        speed = cox_voinov_speed(t, theta_eq, a, sigma, viscosity, slip_length, log_ratio)  # U = da/dt [m/s]
         return [speed / da_dt]
 
     return rhs

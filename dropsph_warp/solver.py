@@ -32,7 +32,6 @@ import warp as wp
 from .frame_graph import FrameGraphSolver, StepInfo
 from .kernels import integrate as ik
 from .kernels import pressure as pk
-from .kernels import shifting as sk
 from .kernels import step as stk
 from .model import Model, State
 from .pressure_solvers import PressureOperator, SolveResult, launch_rows, make_pressure_solver
@@ -276,25 +275,7 @@ class Solver(FrameGraphSolver):
                 [state_in.particle_x, state_out.particle_v, self.scalars],
                 [state_out.particle_x, state_out.particle_v],
             )
-        if self.shifting:
-            self._launch(
-                sk.apply_shifting,
-                n,
-                [
-                    state_in.particle_x,
-                    state_out.particle_v,
-                    self.color_grad,
-                    state_out.particle_free_surface,
-                    *lists,
-                    p,
-                    self.spec.numerics.shifting,
-                    self.spec.shifting_surface_distance,
-                    self.spec.numerics.shifting_repulsion,
-                    int(self.spec.numerics.shifting_surface_normal == "surface"),
-                    self.scalars,
-                ],
-                [state_out.particle_x],
-            )
+        self._shift_particles(state_in, state_out, lists, p)
         return result
 
     def _ensure_coefficients(self) -> None:

@@ -80,18 +80,17 @@ def _make_apply_shifting(rows: bool):
             j = neighbor_index[k]
             if j < params.fluid_count:
                 if particle_free_surface[j] != 0:
-                    if surface_normal == 1:
+                    if surface_normal == 0 and surface_band >= params.support:  # the default: no position read
+                        near = 1
+                    else:
                         r_s = wp.length(xi - particle_x_start[j])
                         if r_s < surface_band:
                             near = 1
-                            gj = particle_color_grad[j]
-                            gjl = wp.length(gj)
-                            if gjl > 0.0:
-                                surface_n += cubic_w(r_s, params.support, params.kernel_norm) * gj / gjl
-                    elif surface_band >= params.support:  # the default band: no position read
-                        near = 1
-                    elif wp.length(xi - particle_x_start[j]) < surface_band:
-                        near = 1
+                            if surface_normal == 1:
+                                gj = particle_color_grad[j]
+                                gjl = wp.length(gj)
+                                if gjl > 0.0:
+                                    surface_n += cubic_w(r_s, params.support, params.kernel_norm) * gj / gjl
             if repulsion > 0.0:
                 rij = xi - particle_x_start[j]
                 r = wp.length(rij)
