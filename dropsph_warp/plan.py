@@ -65,7 +65,7 @@ def step_plan(spec: SceneSpec, sliced_neighbors: bool = False, cpu: bool = True)
     else:
         stages.append(PlanStage("clear_acceleration", ("clear_vec3",), "no gravity"))
     for term in active_terms(spec):
-        stages.append(PlanStage(term.name, term.kernels_for(spec), term.citation))
+        stages.append(PlanStage(term.name, term.kernels_for(spec), term.plan_note(spec)))
     stages += _wcsph_stages(spec) if spec.numerics.scheme == "wcsph" else _isph_stages(spec)
     if spec.numerics.step_retries > 0:
         stages.append(

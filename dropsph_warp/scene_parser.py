@@ -256,6 +256,9 @@ _NUMERICS = {
         _Num("a number in [0, 5] (distance to a free-surface particle / particle_spacing)", ge=0.0, le=5.0)
     ),
     "shifting_surface_normal": _Field(_Str("one of", choices=("own", "surface"))),
+    "wall_image_lift": _Field(
+        _Num("a number in [0, 0.5] (the wall-image mirror plane's height above the wall / spacing)", ge=0.0, le=0.5)
+    ),
     "curvature_weight": _Field(_Num("a number in [0, 10] (weight of Akinci's curvature term)", ge=0.0, le=10.0)),
     "curvature_estimator": _Field(_Str("one of", choices=("wide_normal", "surface_layer"))),
     "thin_sheet_faces": _Field(_Bool("a boolean (zero Laplace pressure on the faces of sheets 1-2 particles thick)")),

@@ -119,6 +119,11 @@ class NumericsSpec:
     shifting_surface_normal: the normal a shift within that band loses: ``"own"`` (the particle's own grad C, the
     default; the Fickian shift is -grad C, so nothing of it is left there) or ``"surface"`` (Lind et al. 2012: the
     kernel-weighted normal of the free-surface neighbours, so the shift along the surface remains).
+    wall_image_lift: height of the wall-image mirror plane above the wall surface in particle spacings [-]
+        (``physics.wetting = "contact_angle"``; 0, the default, mirrors in the wall surface).  The liquid's lowest
+        row rests ~0.1 dx higher than the dx / 2 an ideal lattice would, and its images then leave a gap the
+        curvature reads as a pinch; 0.1 together with ``shifting_surface_normal = "surface"`` settles the most
+        sessile cases (README "Wetting"; :mod:`dropsph_warp.kernels.wall_images`).
     curvature_weight: weight w of Akinci's curvature term relative to cohesion (1 = as published) [-].
     curvature_estimator: the Laplace-pressure model's curvature, ``"wide_normal"`` (the renormalised divergence
     of a colour-field normal of support 2h, carried to the surface; see :mod:`dropsph_warp.kernels.curvature`)
@@ -171,6 +176,7 @@ class NumericsSpec:
     shifting_surface_band: float | None = None
     shifting_repulsion: float = 0.0
     shifting_surface_normal: str = "own"
+    wall_image_lift: float = 0.0
     curvature_weight: float = 1.0
     curvature_estimator: str = "surface_layer"
     thin_sheet_faces: bool = True

@@ -2,7 +2,11 @@
 adhesion, written as images instead of a prescribed wall normal).
 
 - ``find_wall_planes``: each fluid particle's local wall plane {x : x.n_w = c}, from its nearest first-layer
-  wall particle (n_w = 0 where no wall particle is within the support), and cos(theta_eq) of that solid.
+  wall particle (n_w = 0 where no wall particle is within the support), and cos(theta_eq) of that solid.  The
+  plane is the wall surface raised by ``lift`` (``numerics.wall_image_lift``, 0 by default): the liquid's lowest
+  row rests a little above the half spacing from the wall where the images of an ideal lattice continue it, and a
+  mirror in the wall surface then leaves a gap between the row and its image that the curvature reads as a
+  pinch at the contact line.
 - ``add_wall_image_normals``: the colour-field normal n_i = -h sum_j V grad W gets the images j' of the
   liquid neighbours (and of i) reflected in that plane.  The wall becomes a symmetry plane instead of a
   free surface: the particles under a drop are no longer surface particles, and the surface of a drop
@@ -61,6 +65,7 @@ def find_wall_planes(
     neighbor_count: wp.array(dtype=wp.int32),
     neighbor_index: wp.array(dtype=wp.int32),
     params: SphParams,
+    lift: float,
     # outputs
     plane_normal: wp.array(dtype=wp.vec3),
     plane_offset: wp.array(dtype=float),
@@ -75,7 +80,7 @@ def find_wall_planes(
         return
     nw = wall_normal[best]
     plane_normal[i] = nw
-    plane_offset[i] = wp.dot(particle_x[best + params.fluid_count], nw) + wall_depth[best]
+    plane_offset[i] = wp.dot(particle_x[best + params.fluid_count], nw) + wall_depth[best] + lift
     plane_cos[i] = solid_cos[wall_solid[best]]
 
 

@@ -41,6 +41,11 @@ class Term:
         """The kernels this term launches in ``spec``'s step (``kernel_names`` unless an option drops some)."""
         return cls.kernel_names
 
+    @classmethod
+    def plan_note(cls, spec) -> str:
+        """The step plan's comment for this term in ``spec`` (its citation unless an option adds to it)."""
+        return cls.citation
+
     def prepare(self, ctx: StepContext) -> None:
         """Passes that must run before any term applies (e.g. surface normals)."""
 

@@ -177,7 +177,14 @@ class ContactAngleWallImages(Term):
     def __init__(self, model):
         super().__init__(model)
         self.cosines = wp.array(solid_cosines(model.spec), dtype=float, device=model.device)
+        num = model.spec.numerics
+        self.lift = float(num.wall_image_lift * num.particle_spacing)  # mirror plane above the wall surface [m]
         self.plane_normal = None
+
+    @classmethod
+    def plan_note(cls, spec) -> str:
+        lift = spec.numerics.wall_image_lift
+        return cls.citation + (f", mirror plane {lift:g} dx above the wall surface" if lift > 0.0 else "")
 
     def prepare(self, ctx: StepContext) -> None:
         """Wall planes, then the image part of the normals the surface-tension term computed."""
@@ -193,7 +200,8 @@ class ContactAngleWallImages(Term):
         ctx.launch(
             wik.find_wall_planes,
             n,
-            [ctx.state.particle_x, m.wall_normal, m.wall_depth, m.wall_solid, self.cosines, *lists, m.params],
+            [ctx.state.particle_x, m.wall_normal, m.wall_depth, m.wall_solid, self.cosines]
+            + [*lists, m.params, self.lift],
             planes,
         )
         ctx.launch(
