@@ -14,8 +14,8 @@
 #   impact    3D impact beta_max (issue 3) at We 30 / 100 / 200, ghost-filled free surface, Morris walls, theta = 90
 #             deg by wall images, R/dx in $IMP_RES (default "24 32"); each run's row is written as it ends
 #   wetting3d 3D sessile table (issue 3, within 3 deg on a GPU) at R0/dx in $WET_RES (default 12), with the
-#             free-surface-normal shifting of session 18 (numerics.shifting_surface_normal = "surface", with
-#             free_surface_scan_radius = shifting_surface_band = 1.5)
+#             free-surface-normal shifting of session 18 (numerics.shifting_surface_normal = "surface") and the
+#             wall-image mirror plane 0.1 dx above the wall (numerics.wall_image_lift, session 19)
 #   base      (run here, before the device calls) write .gpu/base = git archive 65d03a9, the engine before the
 #             speed work that `speed` compares against; carry .gpu to the device
 # Each part runs under `timeout` ($PART_T seconds, default 280) so that what it finished is kept;
@@ -68,8 +68,8 @@ for part in "$@"; do
     wetting3d)
       from_source
       timeout "$part_t" python3 -m benchmarks.validate_wetting --device cuda:0 --dim 3 --r-over-dx ${WET_RES:-12} \
-        --set 'numerics.shifting_surface_normal="surface"' --set numerics.free_surface_scan_radius=1.5 \
-        --set numerics.shifting_surface_band=1.5 --tag "${tag}-3d-snorm-band" >>"$log" 2>&1 ;;
+        --set 'numerics.shifting_surface_normal="surface"' --set numerics.wall_image_lift=0.1 \
+        --tag "${tag}-3d-snorm-lift01" >>"$log" 2>&1 ;;
     base)
       rm -rf .gpu/base && mkdir -p .gpu/base && git archive 65d03a9 | tar -x -C .gpu/base \
         && rm -rf .gpu/base/benchmarks/results .gpu/base/tests && echo "wrote .gpu/base (65d03a9)" | tee -a "$log" ;;
