@@ -517,12 +517,17 @@ def role_sph(sizes, device) -> list[dict]:
 
 
 def role_cpu(engine: str, frames: int) -> list[dict]:
-    """Steps/s of the default scene on the CPU device (first frame excluded: compilation)."""
+    """Steps/s of the default scene on the CPU device (first frame excluded: compilation).
+
+    Each engine runs its own default scene (the scenes/ beside the package it imports): the engine before the speed
+    work does not know keys the scene has since gained (``numerics.frame_graph``)."""
     import warp as wp
 
+    import dropsph_warp
     from dropsph_warp import Simulation
 
-    sim = Simulation.from_scene(ROOT / "scenes" / "droplet_on_plate.toml", device="cpu")
+    engine_root = Path(dropsph_warp.__file__).resolve().parents[1]
+    sim = Simulation.from_scene(engine_root / "scenes" / "droplet_on_plate.toml", device="cpu")
     sim.advance_frame()
     steps0 = sim.steps
     t0 = time.perf_counter()
