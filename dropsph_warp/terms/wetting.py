@@ -200,8 +200,16 @@ class ContactAngleWallImages(Term):
         ctx.launch(
             wik.find_wall_planes,
             n,
-            [ctx.state.particle_x, m.wall_normal, m.wall_depth, m.wall_solid, self.cosines]
-            + [*lists, m.params, self.lift],
+            [
+                ctx.state.particle_x,
+                m.wall_normal,
+                m.wall_depth,
+                m.wall_solid,
+                self.cosines,
+                *lists,
+                m.params,
+                self.lift,
+            ],
             planes,
         )
         ctx.launch(
