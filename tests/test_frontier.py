@@ -14,6 +14,7 @@ from benchmarks.frontier.sweep import (
     GRAPH,
     WCSPH_GRAPH,
     convergence_order,
+    merge_results,
     pareto_front,
     plan_runs,
     run_sweep,
@@ -54,6 +55,25 @@ def test_wcsph_time_at_error_interpolates_log_log():
     ]
     assert wcsph_time_at_error(rows, "c", math.sqrt(0.1 * 0.01)) == pytest.approx(10.0)
     assert wcsph_time_at_error(rows, "c", 0.5) is None  # outside WCSPH's range: no extrapolation
+
+
+def test_merge_keeps_a_measurement_that_a_later_part_skipped(tmp_path):
+    def part(name, runs):
+        path = tmp_path / f"{name}.json"
+        meta = {"mode": "full", "device": "cpu", "card": "cpu", "warp": "", "commit": ""}
+        path.write_text(json.dumps({**meta, "runs": runs}))
+        return path
+
+    row = {**BASE.to_dict(), "case": "hydrostatic", "dim": 2, "level": 20, "time_s": 1.0, "wall_s": 1.0, "steps": 10}
+    measured = {**row, "status": "ok", "error": 0.01}
+    skipped = {**row, "status": "skipped (budget)", "error": None, "time_s": None, "wall_s": None}
+    rerun = {**row, "status": "ok", "error": 0.02}
+    first, second, third = part("a", [measured]), part("b", [skipped]), part("c", [rerun])
+    runs = merge_results([first, second], tmp_path, "ab", plots=False, log=lambda *_: None)["runs"]
+    assert [r["error"] for r in runs] == [0.01]  # the skip does not erase the measurement
+    runs = merge_results([first, third], tmp_path, "ac", plots=False, log=lambda *_: None)["runs"]
+    assert [r["error"] for r in runs] == [0.02]  # a later measurement wins
+    assert (tmp_path / "frontier_ab.md").exists()
 
 
 def test_full_plan_sweeps_every_factor():

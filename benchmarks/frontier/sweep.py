@@ -454,8 +454,13 @@ def run_sweep(
     return result
 
 
+def _skipped(row: dict) -> bool:
+    return str(row.get("status", "")).startswith("skipped")
+
+
 def merge_results(paths: list[Path], out_dir: Path, tag: str, plots: bool = True, log=print) -> dict:
-    """Combine the runs of several frontier JSON files (later files win for the same case, level and config),
+    """Combine the runs of several frontier JSON files (later files win for the same case, level and config,
+    except that a run one part skipped keeps another part's measurement),
     re-analyse and write frontier_<tag>.json/.md/_<case>.png: a sweep done in parts."""
     import json
 
@@ -465,7 +470,10 @@ def merge_results(paths: list[Path], out_dir: Path, tag: str, plots: bool = True
         meta = meta or data
         for r in data["runs"]:
             r = {k: (math.nan if v is None and k in ("error", "wall_s", "time_s") else v) for k, v in r.items()}
-            merged[(r["case"], r["level"], r["config"])] = r
+            key = (r["case"], r["level"], r["config"])
+            if _skipped(r) and key in merged and not _skipped(merged[key]):
+                continue  # a part that skipped a run (budget) does not erase another part's measurement
+            merged[key] = r
     order = {c: i for i, c in enumerate(CASES)}
     rows = sorted(merged.values(), key=lambda r: (order[r["case"]], r["config"] != BASE.name, r["config"], r["level"]))
     result = {k: v for k, v in meta.items() if k not in ("runs", "analysis")}
