@@ -176,6 +176,7 @@ def role_new(sizes, device, folder: Path, dump: Path | None, term_savings: bool 
     import warp as wp
 
     from dropsph_warp import Simulation
+    from dropsph_warp.resources import held_arrays
     from dropsph_warp.scene_parser import parse_scene
 
     rows = []
@@ -186,6 +187,9 @@ def role_new(sizes, device, folder: Path, dump: Path | None, term_savings: bool 
         sim = Simulation(spec, device, fixed_ppe_iterations=PPE_SWEEPS)
         solver = sim.solver
         sim.step()  # compile/load, allocate the terms' buffers
+        _sync(device)
+        used_first = _used(device)  # the engine in its default form, before the other forms are timed
+        held = sum(h.nbytes for h in held_arrays(sim))
         a, b = sim._state, sim._next
 
         def eager(sim=sim):
@@ -246,6 +250,8 @@ def role_new(sizes, device, folder: Path, dump: Path | None, term_savings: bool 
             "timed_steps": graph_steps,
             "neighbor_list_bytes_per_fluid": 4 * solver.neighbors.index.shape[0] / sim.fluid_count,
             "memory_bytes": used1 - used0,
+            "bytes_per_fluid_after_first_step": (used_first - used0) / sim.fluid_count,
+            "engine_array_bytes_per_fluid": held / sim.fluid_count,  # resources.held_arrays: the engine's own
             "bytes_per_fluid_particle": (used1 - used0) / sim.fluid_count,
             "bytes_per_particle": (used1 - used0) / sim.model.particle_count,
             "finite": bool(np.isfinite(x).all()),
@@ -699,6 +705,7 @@ def main(argv=None) -> int:
         print(f"# plot failed: {exc}")
     cols = ["engine", "fluid", "graph_step_ms", "graph_particle_steps_per_s", "eager_step_ms"]
     cols += ["eager_particle_steps_per_s", "new_graph_speedup", "bytes_per_fluid_particle", "bytes_per_particle"]
+    cols += ["bytes_per_fluid_after_first_step", "engine_array_bytes_per_fluid"]
     print(f"card: {card}")
     print(markdown_table([r for r in rows if r.get("engine") in ("new", "old", "example_sph")], cols))
     frames = [

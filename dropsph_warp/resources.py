@@ -107,6 +107,47 @@ def estimate_wall_particles(spec) -> float:
     return total
 
 
+@dataclass(frozen=True)
+class HeldArray:
+    """One Warp array a simulation holds: where it hangs (attribute path), its bytes, dtype name and shape."""
+
+    path: str
+    nbytes: int
+    dtype: str
+    shape: tuple
+
+
+def held_arrays(sim) -> list[HeldArray]:
+    """Every ``wp.array`` reachable from ``sim`` through dropsph_warp objects, lists and dicts, each counted once
+    (by address), largest first: the simulation's own device buffers. ``wp.HashGrid``'s internal buffers are not
+    arrays and are not in the list (about 16 B per particle plus 8 B per grid cell)."""
+    from collections import deque
+
+    import warp as wp
+
+    found: dict[int, HeldArray] = {}
+    visited: set[int] = set()
+    stack = deque([(sim, "sim")])  # breadth first: each array is named by its shortest path
+    while stack:
+        obj, path = stack.popleft()
+        if isinstance(obj, wp.array):
+            if obj.ptr and obj.ptr not in found:
+                size = obj.size * wp.types.type_size_in_bytes(obj.dtype)
+                name = getattr(obj.dtype, "__name__", str(obj.dtype))
+                found[obj.ptr] = HeldArray(path, size, name, tuple(obj.shape))
+            continue
+        if id(obj) in visited:
+            continue
+        visited.add(id(obj))
+        if isinstance(obj, dict):
+            stack.extend((v, f"{path}[{k!r}]") for k, v in obj.items())
+        elif isinstance(obj, (list, tuple)):
+            stack.extend((v, f"{path}[{i}]") for i, v in enumerate(obj))
+        elif hasattr(obj, "__dict__") and type(obj).__module__.startswith("dropsph_warp"):
+            stack.extend((v, f"{path}.{k}") for k, v in vars(obj).items())
+    return sorted(found.values(), key=lambda a: (-a.nbytes, a.path))
+
+
 def estimate_memory(spec, device=None) -> MemoryEstimate:
     """The bytes a run of ``spec`` needs on ``device`` (a Warp device; None: the CPU) (see the module
     docstring)."""

@@ -15,21 +15,9 @@ from dropsph_warp.errors import InputError
 SMALL = ["numerics.particle_spacing=5e-4"]
 
 
-def _array_bytes(obj, seen=None) -> int:
-    """Bytes of every wp.array reachable from a dropsph object (the simulation's own buffers)."""
-    seen = set() if seen is None else seen
-    if id(obj) in seen:
-        return 0
-    seen.add(id(obj))
-    if isinstance(obj, wp.array):
-        return obj.size * wp.types.type_size_in_bytes(obj.dtype)
-    if isinstance(obj, (list, tuple)):
-        return sum(_array_bytes(o, seen) for o in obj)
-    if isinstance(obj, dict):
-        return sum(_array_bytes(o, seen) for o in obj.values())
-    if hasattr(obj, "__dict__") and type(obj).__module__.startswith("dropsph_warp"):
-        return sum(_array_bytes(o, seen) for o in vars(obj).values())
-    return 0
+def _array_bytes(sim) -> int:
+    """Bytes of every wp.array reachable from the simulation (its own buffers)."""
+    return sum(a.nbytes for a in resources.held_arrays(sim))
 
 
 @pytest.mark.parametrize(
