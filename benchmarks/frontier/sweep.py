@@ -7,11 +7,11 @@ WCSPH baseline over the validation cases; write JSON, a markdown table and one P
 Sweep (one factor at a time around the base configuration ISPH, CG, tolerance 1e-4, support ratio
 h/dx = 3, CFL 0.25): the base ISPH and the base WCSPH, each also advanced as one device graph per advance
 (``isph-cg-1e-4-graph``, ``wcsph-graph``: their fastest form, the same steps), at every resolution level of a
-case, then the variants
-(Jacobi; CG at 1e-3 and 1e-5; support ratio 2; CFL 0.1 and 0.5; WCSPH at support 2 and at CFL 0.1) at the
-middle level.  Runs are ordered so that the levels come first and the variants after them; with
-``--budget`` a run that would not fit the remaining time (predicted from the coarser level) is skipped and
-recorded as such, and results are written after every run, so a cut-off sweep still leaves its files.
+case, then the variants (CG at 1e-3 in graph form; Jacobi; CG at 1e-3 and 1e-5; support ratio 2; CFL 0.1
+and 0.5; WCSPH at support 2 and at CFL 0.1) at the middle level.  Runs are ordered so that the levels come
+first and the variants after them; with ``--budget`` a run that would not fit the remaining time (predicted
+from the coarser level) is skipped and recorded as such, and results are written after every run, so a cut-off
+sweep still leaves its files.
 
 Analysis: per case the Pareto front of (wall time, error); the convergence order in resolution (least-
 squares slope of log error against log dx, base ISPH and base WCSPH); the fastest configuration meeting the
@@ -44,6 +44,8 @@ WCSPH_GRAPH = Config("wcsph-graph", scheme="wcsph", frame_graph=True)
 # the WCSPH series each ISPH form is compared with: host-driven with host-driven, graph with graph
 WCSPH_OF = {False: WCSPH, True: WCSPH_GRAPH}
 VARIANTS = [
+    # first, so a budget cut keeps it: the looser tolerance in the scenes' form, the candidate for their default
+    Config("isph-cg-1e-3-graph", tolerance=1.0e-3, frame_graph=True),
     Config("isph-jacobi-1e-4", solver="jacobi"),
     Config("isph-cg-1e-3", tolerance=1.0e-3),
     Config("isph-cg-1e-5", tolerance=1.0e-5),
