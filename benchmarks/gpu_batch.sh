@@ -11,6 +11,8 @@
 #             needs the old engine as .gpu/base (git archive 65d03a9); sizes $SIZES
 #   drops     frontier sweep of the drop cases (issue 4): laplace and oscillation on the GPU
 #   frontier  the whole frontier sweep on the GPU
+#   frontier-rest  what session 20's H100 sweep (frontier_gpu-s20.json) lacks: CG 1e-3 in graph form on every case,
+#             and the Laplace and sessile variants its budget skipped; then merged with it as frontier_${TAG}-merged
 #   impact    3D impact beta_max (issue 3) at We 30 / 100 / 200, ghost-filled free surface, Morris walls, theta = 90
 #             deg by wall images, R/dx in $IMP_RES (default "24 32"); each run's row is written as it ends
 #   wetting3d 3D sessile table (issue 3, within 3 deg on a GPU) at R0/dx in $WET_RES (default 12), with the
@@ -77,6 +79,16 @@ for part in "$@"; do
       from_source
       timeout "$part_t" python3 -m benchmarks.frontier --device cuda --budget $((part_t - 40)) \
         --tag "${tag}-full" >>"$log" 2>&1 ;;
+    frontier-rest)
+      from_source
+      timeout $((part_t / 3)) python3 -m benchmarks.frontier --device cuda --configs isph-cg-1e-3-graph \
+        --budget $((part_t / 3 - 20)) --tag "${tag}-cg1e-3-graph" >>"$log" 2>&1
+      timeout $((part_t * 2 / 3)) python3 -m benchmarks.frontier --device cuda --cases laplace sessile \
+        --configs isph-jacobi-1e-4 isph-cfl0.1 isph-cfl0.5 wcsph-h2 wcsph-cfl0.1 --budget $((part_t * 2 / 3 - 20)) \
+        --tag "${tag}-rest" >>"$log" 2>&1
+      python3 -m benchmarks.frontier --merge benchmarks/results/frontier_gpu-s20.json \
+        "benchmarks/results/frontier_${tag}-cg1e-3-graph.json" "benchmarks/results/frontier_${tag}-rest.json" \
+        --tag "${tag}-merged" >>"$log" 2>&1 ;;
     *) echo "unknown part $part" | tee -a "$log" ;;
   esac
   echo "== $part rc=$? ($(date -u +%H:%M:%S))" | tee -a "$log"

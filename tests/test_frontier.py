@@ -38,6 +38,14 @@ def test_smoke_sweep_gives_every_case_a_finite_error(tmp_path):
     assert (tmp_path / "frontier_smoke.md").read_text().startswith("# Speed-accuracy frontier")
 
 
+def test_configs_runs_only_the_named_configurations(tmp_path):
+    quiet = {"out_dir": tmp_path, "plots": False, "log": lambda *_: None}
+    result = run_sweep("smoke", "cpu", ["hydrostatic"], tag="only", configs=["wcsph"], **quiet)
+    assert [(r["case"], r["config"], r["status"]) for r in result["runs"]] == [("hydrostatic", "wcsph", "ok")]
+    with pytest.raises(SystemExit, match="isph-nonsense"):
+        run_sweep("smoke", "cpu", ["hydrostatic"], tag="bad", configs=["isph-nonsense"], **quiet)
+
+
 def test_pareto_front_and_convergence_order_on_known_points():
     pts = [(1.0, 0.5), (2.0, 0.2), (3.0, 0.3), (4.0, 0.05), (0.5, 1.0), (5.0, 0.05)]
     assert pareto_front(pts) == [4, 0, 1, 3]  # (3, 0.3) and (5, 0.05) are dominated

@@ -384,8 +384,11 @@ def run_sweep(
     tag: str | None = None,
     plots: bool = True,
     log=print,
+    configs: list[str] | None = None,
 ) -> dict:
-    """Run the sweep and write frontier_<tag>.json / .md / _<case>.png under ``out_dir``. Returns the result."""
+    """Run the sweep and write frontier_<tag>.json / .md / _<case>.png under ``out_dir``. Returns the result.
+    ``configs``: run only the planned runs of these configuration names (a sweep completed in parts, then
+    ``--merge``d; without the base runs a variant's budget prediction is unknown and it always runs)."""
     import warp as wp
 
     from dropsph_warp.frame_graph import SimulationError
@@ -413,7 +416,13 @@ def run_sweep(
         "runs": [],
     }
     rows = result["runs"]
-    for case, dim, level, cfg in plan_runs(mode, cases):
+    planned = plan_runs(mode, cases)
+    if configs:
+        unknown = sorted(set(configs) - {cfg.name for *_, cfg in planned})
+        if unknown:
+            raise SystemExit(f"--configs: {', '.join(unknown)} not in the {mode} plan of {', '.join(cases)}")
+        planned = [run for run in planned if run[3].name in configs]
+    for case, dim, level, cfg in planned:
         row = {"case": case, "dim": dim, "level": level, **cfg.to_dict(), "device": device, "card": result["card"]}
         elapsed = time.perf_counter() - t_start
         predicted = _predicted_seconds(rows, case, cfg.name, level, dim)
@@ -514,6 +523,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--device", default="cpu", help="Warp device: cpu, cuda or cuda:N (default cpu)")
     ap.add_argument("--cases", nargs="*", choices=list(CASES), default=None, help="subset of the cases")
     ap.add_argument("--budget", type=float, default=None, help="wall-time budget [s]: later runs are skipped")
+    ap.add_argument("--configs", nargs="+", default=None, help="run only these configurations (e.g. isph-h2)")
     ap.add_argument("--out", default=None, help=f"output folder (default {RESULTS})")
     ap.add_argument("--tag", default=None, help="file tag (default <device>-<mode>)")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNGs")
@@ -527,7 +537,9 @@ def main(argv=None) -> int:
     if args.merge:
         merge_results(args.merge, Path(args.out) if args.out else RESULTS, args.tag or "merged", not args.no_plots)
         return 0
-    result = run_sweep(mode, args.device, args.cases, args.budget, args.out, args.tag, plots=not args.no_plots)
+    result = run_sweep(
+        mode, args.device, args.cases, args.budget, args.out, args.tag, plots=not args.no_plots, configs=args.configs
+    )
     ok = [r for r in result["runs"] if r.get("status") == "ok"]
     return 0 if ok else 1
 
