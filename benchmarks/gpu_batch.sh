@@ -18,6 +18,9 @@
 #   wetting3d 3D sessile table (issue 3, within 3 deg on a GPU) at R0/dx in $WET_RES (default 12), with the
 #             free-surface-normal shifting of session 18 (numerics.shifting_surface_normal = "surface") and the
 #             wall-image mirror plane 0.1 dx above the wall (numerics.wall_image_lift, session 19)
+#   profile   per-kernel time of host-driven steps (`dropsph plan --profile`) of the 3D Laplace drop at R/dx 16
+#             (wide normals: 8x the impact step's time on the H100 in session 20, unexplained) and of the impact
+#             scene at R/dx 16, h/dx 3 (the frontier's); JSON to profile_${TAG}-{drop3d,impact}.json
 #   base      (run here, before the device calls) write .gpu/base = git archive 65d03a9, the engine before the
 #             speed work that `speed` compares against; carry .gpu to the device
 # Each part runs under `timeout` ($PART_T seconds, default 280) so that what it finished is kept;
@@ -89,6 +92,18 @@ for part in "$@"; do
       python3 -m benchmarks.frontier --merge benchmarks/results/frontier_gpu-s20.json \
         "benchmarks/results/frontier_${tag}-cg1e-3-graph.json" "benchmarks/results/frontier_${tag}-rest.json" \
         --tag "${tag}-merged" >>"$log" 2>&1 ;;
+    profile)
+      from_source
+      drop3d=(--set numerics.particle_spacing=3.125e-4 --set scene.dimension=3 --set "domain.lower=[-0.012, -0.012, -0.012]"
+        --set "domain.upper=[0.012, 0.012, 0.012]" --set "physics.gravity=[0.0, 0.0, 0.0]"
+        --set "fluid.0.center=[0.0, 0.0, 0.0]" --set numerics.support_ratio=3.0)
+      impact=(--set numerics.particle_spacing=1.25e-4 --set physics.surface_tension=0.07
+        --set 'physics.surface_tension_model="laplace_pressure"' --set "fluid.0.center=[0.0, 0.0023, 0.0]"
+        --set "fluid.0.velocity=[0.0, -1.32, 0.0]" --set numerics.support_ratio=3.0)
+      timeout $((part_t / 2)) python3 -m dropsph_warp plan scenes/laplace_2d.toml "${drop3d[@]}" --profile 20 \
+        --device cuda:0 --json "$out/profile_${tag}-drop3d.json" >>"$log" 2>&1
+      timeout $((part_t / 2)) python3 -m dropsph_warp plan scenes/droplet_on_plate.toml "${impact[@]}" --profile 20 \
+        --device cuda:0 --json "$out/profile_${tag}-impact.json" >>"$log" 2>&1 ;;
     *) echo "unknown part $part" | tee -a "$log" ;;
   esac
   echo "== $part rc=$? ($(date -u +%H:%M:%S))" | tee -a "$log"

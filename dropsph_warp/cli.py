@@ -40,9 +40,9 @@ def _positive_int(text: str) -> int:
     try:
         n = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"invalid frame count {text!r}: must be a whole number >= 1") from None
+        raise argparse.ArgumentTypeError(f"invalid count {text!r}: must be a whole number >= 1") from None
     if n < 1:
-        raise argparse.ArgumentTypeError(f"invalid frame count {text!r}: must be a whole number >= 1")
+        raise argparse.ArgumentTypeError(f"invalid count {text!r}: must be a whole number >= 1")
     return n
 
 
@@ -90,6 +90,15 @@ def build_parser() -> argparse.ArgumentParser:
     p_plan = sub.add_parser("plan", help="describe what a run of the scene would do")
     p_plan.add_argument("scene", metavar="SCENE.toml", help="scene file")
     add_set(p_plan)
+    p_plan.add_argument(
+        "--profile",
+        type=_positive_int,
+        default=None,
+        metavar="STEPS",
+        help="also run STEPS host-driven steps (after one warm-up step) and print each stage's and kernel's ms a step",
+    )
+    p_plan.add_argument("--device", type=_device, default=None, help="Warp device of --profile: cpu, cuda or cuda:N")
+    p_plan.add_argument("--json", metavar="PATH", default=None, help="write the --profile result as JSON to PATH")
 
     p_preview = sub.add_parser(
         "preview",
@@ -350,7 +359,34 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     except ModuleNotFoundError as exc:
         print(f"{PROG}: error: cannot load the planner: {exc}", file=sys.stderr)
         return EXIT_RUNTIME
+    if args.profile is None and (args.json or args.device):
+        raise InputError("--json and --device go with --profile STEPS (the plan itself runs nothing)")
     print(describe_plan(spec))
+    if args.profile is None:
+        return EXIT_OK
+    import warp as wp
+
+    wp.config.log_level = 30
+    if args.device and args.device.startswith("cuda") and not wp.is_cuda_available():
+        raise InputError(f"--device {args.device}: no CUDA device is available here (use --device cpu)")
+    from dropsph_warp.frame_graph import SimulationError
+    from dropsph_warp.profile import profile_steps
+    from dropsph_warp.simulation import Simulation
+
+    try:
+        profile = profile_steps(Simulation(spec, args.device), args.profile)
+    except SimulationError as exc:
+        print(f"{PROG}: error: simulation stopped while profiling: {exc}", file=sys.stderr)
+        return EXIT_RUNTIME
+    print(profile.table())
+    if args.json:
+        import json
+
+        from dropsph_warp.io.atomic import atomic_open
+
+        with atomic_open(Path(args.json), "w") as f:
+            json.dump(profile.to_dict(), f, indent=2)
+        print(f"  profile JSON: {args.json}")
     return EXIT_OK
 
 
