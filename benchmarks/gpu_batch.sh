@@ -13,6 +13,8 @@
 #   frontier  the whole frontier sweep on the GPU
 #   frontier-rest  what session 20's H100 sweep (frontier_gpu-s20.json) lacks: CG 1e-3 in graph form on every case,
 #             and the Laplace and sessile variants its budget skipped; then merged with it as frontier_${TAG}-merged
+#   frontier-fine  the impact case at R/dx 24 and 32 (both schemes, host-driven and graph: does a level reach the
+#             beta band?), merged likewise
 #   impact    3D impact beta_max (issue 3) at We 30 / 100 / 200, ghost-filled free surface, Morris walls, theta = 90
 #             deg by wall images, R/dx in $IMP_RES (default "24 32"); each run's row is written as it ends
 #   wetting3d 3D sessile table (issue 3, within 3 deg on a GPU) at R0/dx in $WET_RES (default 12), with the
@@ -37,6 +39,15 @@ from_source() {
       [ ! -d "$root/$sub" ] || [ -e "$root/dropsph_warp/$sub" ] || ln -s "../$sub" "$root/dropsph_warp/$sub"
     done
   done
+}
+# session 20's H100 sweep and whatever frontier-rest / frontier-fine have written, as frontier_${tag}-merged
+merge_frontier() {
+  local parts=(benchmarks/results/frontier_gpu-s20.json)
+  for f in "benchmarks/results/frontier_${tag}-cg1e-3-graph.json" "benchmarks/results/frontier_${tag}-rest.json" \
+    "benchmarks/results/frontier_${tag}-fine.json"; do
+    [ ! -f "$f" ] || parts+=("$f")
+  done
+  python3 -m benchmarks.frontier --merge "${parts[@]}" --tag "${tag}-merged"
 }
 out=${OUT:-benchmarks/results}
 mkdir -p "$out"
@@ -89,9 +100,13 @@ for part in "$@"; do
       timeout $((part_t * 2 / 3)) python3 -m benchmarks.frontier --device cuda --cases laplace sessile \
         --configs isph-jacobi-1e-4 isph-cfl0.1 isph-cfl0.5 wcsph-h2 wcsph-cfl0.1 --budget $((part_t * 2 / 3 - 20)) \
         --tag "${tag}-rest" >>"$log" 2>&1
-      python3 -m benchmarks.frontier --merge benchmarks/results/frontier_gpu-s20.json \
-        "benchmarks/results/frontier_${tag}-cg1e-3-graph.json" "benchmarks/results/frontier_${tag}-rest.json" \
-        --tag "${tag}-merged" >>"$log" 2>&1 ;;
+      merge_frontier >>"$log" 2>&1 ;;
+    frontier-fine)
+      from_source
+      timeout "$part_t" python3 -m benchmarks.frontier --device cuda --cases impact --levels 24 32 \
+        --configs isph-cg-1e-4 wcsph isph-cg-1e-4-graph wcsph-graph --budget $((part_t - 20)) \
+        --tag "${tag}-fine" >>"$log" 2>&1
+      merge_frontier >>"$log" 2>&1 ;;
     profile)
       from_source
       drop3d=(--set numerics.particle_spacing=3.125e-4 --set scene.dimension=3 --set "domain.lower=[-0.012, -0.012, -0.012]"

@@ -95,6 +95,12 @@ def test_full_plan_sweeps_every_factor():
         assert {r[2] for r in runs if r[3] is fastest} == levels
 
 
+def test_levels_replace_the_plans_resolutions():
+    runs = plan_runs("full", ["impact"], levels=[24, 32])
+    assert {r[2] for r in runs} == {24, 32} and {r[2] for r in runs if r[3] is GRAPH} == {24, 32}
+    assert {r[2] for r in plan_runs("full", ["impact"])} == {8, 12, 16}  # the plan itself is unchanged
+
+
 def test_graph_configuration_runs_the_base_steps_as_one_graph():
     assert GRAPH.overrides()[-1] == "numerics.frame_graph=true" and "step_retries" not in str(GRAPH.overrides())
     assert BASE.overrides()[-1] == "numerics.frame_graph=false"  # host-driven, whatever the scene says

@@ -85,9 +85,10 @@ PLANS = {
 PRIORITY = ["hydrostatic", "impact", "laplace", "oscillation", "sessile"]
 
 
-def plan_runs(mode: str, cases: list[str]) -> list[tuple[str, int, float, Config]]:
-    """(case, dimension, level, config) in execution order."""
-    plan = PLANS[mode]
+def plan_runs(mode: str, cases: list[str], levels: list[float] | None = None) -> list[tuple[str, int, float, Config]]:
+    """(case, dimension, level, config) in execution order; ``levels`` replaces every case's resolution levels
+    (a finer level added to a sweep, then merged)."""
+    plan = {c: (dim, list(levels) if levels else lv) for c, (dim, lv) in PLANS[mode].items()}
     runs = []
     cases = [c for c in PRIORITY if c in cases]
     for case in cases:
@@ -385,10 +386,12 @@ def run_sweep(
     plots: bool = True,
     log=print,
     configs: list[str] | None = None,
+    levels: list[float] | None = None,
 ) -> dict:
     """Run the sweep and write frontier_<tag>.json / .md / _<case>.png under ``out_dir``. Returns the result.
     ``configs``: run only the planned runs of these configuration names (a sweep completed in parts, then
-    ``--merge``d; without the base runs a variant's budget prediction is unknown and it always runs)."""
+    ``--merge``d; without the base runs a variant's budget prediction is unknown and it always runs);
+    ``levels``: these resolution levels instead of the mode's (see :func:`plan_runs`)."""
     import warp as wp
 
     from dropsph_warp.frame_graph import SimulationError
@@ -416,7 +419,7 @@ def run_sweep(
         "runs": [],
     }
     rows = result["runs"]
-    planned = plan_runs(mode, cases)
+    planned = plan_runs(mode, cases, levels)
     if configs:
         unknown = sorted(set(configs) - {cfg.name for *_, cfg in planned})
         if unknown:
@@ -524,6 +527,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--cases", nargs="*", choices=list(CASES), default=None, help="subset of the cases")
     ap.add_argument("--budget", type=float, default=None, help="wall-time budget [s]: later runs are skipped")
     ap.add_argument("--configs", nargs="+", default=None, help="run only these configurations (e.g. isph-h2)")
+    ap.add_argument("--levels", type=float, nargs="+", default=None, help="resolution levels instead of the mode's")
     ap.add_argument("--out", default=None, help=f"output folder (default {RESULTS})")
     ap.add_argument("--tag", default=None, help="file tag (default <device>-<mode>)")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNGs")
@@ -538,7 +542,15 @@ def main(argv=None) -> int:
         merge_results(args.merge, Path(args.out) if args.out else RESULTS, args.tag or "merged", not args.no_plots)
         return 0
     result = run_sweep(
-        mode, args.device, args.cases, args.budget, args.out, args.tag, plots=not args.no_plots, configs=args.configs
+        mode,
+        args.device,
+        args.cases,
+        args.budget,
+        args.out,
+        args.tag,
+        plots=not args.no_plots,
+        configs=args.configs,
+        levels=args.levels,
     )
     ok = [r for r in result["runs"] if r.get("status") == "ok"]
     return 0 if ok else 1
