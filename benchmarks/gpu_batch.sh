@@ -19,7 +19,9 @@
 #             deg by wall images, R/dx in $IMP_RES (default "24 32"); each run's row is written as it ends
 #   wetting3d 3D sessile table (issue 3, within 3 deg on a GPU) at R0/dx in $WET_RES (default 12), with the
 #             free-surface-normal shifting of session 18 (numerics.shifting_surface_normal = "surface") and the
-#             wall-image mirror plane 0.1 dx above the wall (numerics.wall_image_lift, session 19)
+#             wall-image mirror plane 0.1 dx above the wall (numerics.wall_image_lift, session 19); $WET_DURATION
+#             capillary times per case instead of the auto length (session 20: the advancing lines are slow),
+#             $WET_CASES "theta_eq:theta_start ..." for a subset
 #   profile   per-kernel time of host-driven steps (`dropsph plan --profile`) of the 3D Laplace drop at R/dx 16
 #             (wide normals: 8x the impact step's time on the H100 in session 20, unexplained) and of the impact
 #             scene at R/dx 16, h/dx 3 (the frontier's); JSON to profile_${TAG}-{drop3d,impact}.json
@@ -85,7 +87,8 @@ for part in "$@"; do
       from_source
       timeout "$part_t" python3 -m benchmarks.validate_wetting --device cuda:0 --dim 3 --r-over-dx ${WET_RES:-12} \
         --set 'numerics.shifting_surface_normal="surface"' --set numerics.wall_image_lift=0.1 \
-        --tag "${tag}-3d-snorm-lift01" >>"$log" 2>&1 ;;
+        --duration "${WET_DURATION:-auto}" ${WET_CASES:+--cases $WET_CASES} \
+        --tag "${tag}-3d-snorm-lift01${WET_DURATION:+-t$WET_DURATION}" >>"$log" 2>&1 ;;
     base)
       rm -rf .gpu/base && mkdir -p .gpu/base && git archive 65d03a9 | tar -x -C .gpu/base \
         && rm -rf .gpu/base/benchmarks/results .gpu/base/tests && echo "wrote .gpu/base (65d03a9)" | tee -a "$log" ;;
