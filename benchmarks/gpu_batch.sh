@@ -11,8 +11,8 @@
 #             needs the old engine as .gpu/base (git archive 65d03a9); sizes $SIZES
 #   drops     frontier sweep of the drop cases (issue 4): laplace and oscillation on the GPU
 #   frontier  the whole frontier sweep on the GPU
-#   frontier-rest  what session 20's H100 sweep (frontier_gpu-s20.json) lacks: CG 1e-3 in graph form on every case,
-#             and the Laplace and sessile variants its budget skipped; then merged with it as frontier_${TAG}-merged
+#   frontier-rest  what session 20's H100 sweep (frontier_gpu-s20.json) lacks: CG 1e-3 in graph form and h/dx 2.5
+#             (the impact scenes' own) on every case, and the Laplace and sessile variants its budget skipped; then merged with it as frontier_${TAG}-merged
 #   frontier-fine  the impact case at R/dx 24 and 32 (both schemes, host-driven and graph: does a level reach the
 #             beta band?), merged likewise
 #   impact    3D impact beta_max (issue 3) at We 30 / 100 / 200, ghost-filled free surface, Morris walls, theta = 90
@@ -98,7 +98,7 @@ for part in "$@"; do
         --tag "${tag}-full" >>"$log" 2>&1 ;;
     frontier-rest)
       from_source
-      timeout $((part_t / 3)) python3 -m benchmarks.frontier --device cuda --configs isph-cg-1e-3-graph \
+      timeout $((part_t / 3)) python3 -m benchmarks.frontier --device cuda --configs isph-cg-1e-3-graph isph-h2.5 wcsph-h2.5 \
         --budget $((part_t / 3 - 20)) --tag "${tag}-cg1e-3-graph" >>"$log" 2>&1
       timeout $((part_t * 2 / 3)) python3 -m benchmarks.frontier --device cuda --cases laplace sessile \
         --configs isph-jacobi-1e-4 isph-cfl0.1 isph-cfl0.5 wcsph-h2 wcsph-cfl0.1 --budget $((part_t * 2 / 3 - 20)) \

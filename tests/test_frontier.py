@@ -89,7 +89,7 @@ def test_full_plan_sweeps_every_factor():
     configs = {r[3].name for r in runs}
     assert len({r[2] for r in runs}) >= 3  # resolution levels
     assert {"isph-cg-1e-4", "isph-jacobi-1e-4", "isph-cg-1e-3", "isph-cg-1e-5", "isph-h2", "wcsph"} <= configs
-    assert {"isph-cfl0.1", "isph-cfl0.5", "isph-cg-1e-3-graph"} <= configs
+    assert {"isph-cfl0.1", "isph-cfl0.5", "isph-cg-1e-3-graph", "isph-h2.5", "wcsph-h2.5"} <= configs
     levels = {r[2] for r in runs}
     for fastest in (GRAPH, WCSPH_GRAPH):  # both schemes' graph forms at every level, like the bases
         assert {r[2] for r in runs if r[3] is fastest} == levels

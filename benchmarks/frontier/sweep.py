@@ -7,9 +7,9 @@ WCSPH baseline over the validation cases; write JSON, a markdown table and one P
 Sweep (one factor at a time around the base configuration ISPH, CG, tolerance 1e-4, support ratio
 h/dx = 3, CFL 0.25): the base ISPH and the base WCSPH, each also advanced as one device graph per advance
 (``isph-cg-1e-4-graph``, ``wcsph-graph``: their fastest form, the same steps), at every resolution level of a
-case, then the variants (CG at 1e-3 in graph form; Jacobi; CG at 1e-3 and 1e-5; support ratio 2; CFL 0.1
-and 0.5; WCSPH at support 2 and at CFL 0.1) at the middle level.  Runs are ordered so that the levels come
-first and the variants after them; with ``--budget`` a run that would not fit the remaining time (predicted
+case, then the variants (CG at 1e-3 in graph form; Jacobi; CG at 1e-3 and 1e-5; support ratio 2 and 2.5;
+CFL 0.1 and 0.5; WCSPH at support 2 and 2.5 and at CFL 0.1) at the middle level.  Runs are ordered so that the
+levels come first and the variants after them; with ``--budget`` a run that would not fit the remaining time (predicted
 from the coarser level) is skipped and recorded as such, and results are written after every run, so a cut-off
 sweep still leaves its files.
 
@@ -50,9 +50,11 @@ VARIANTS = [
     Config("isph-cg-1e-3", tolerance=1.0e-3),
     Config("isph-cg-1e-5", tolerance=1.0e-5),
     Config("isph-h2", support=2.0),
+    Config("isph-h2.5", support=2.5),  # the impact scenes' own h/dx (droplet_on_plate.toml, drop_on_leaf.toml)
     Config("isph-cfl0.1", cfl=0.1),
     Config("isph-cfl0.5", cfl=0.5),
     Config("wcsph-h2", scheme="wcsph", support=2.0),
+    Config("wcsph-h2.5", scheme="wcsph", support=2.5),
     Config("wcsph-cfl0.1", scheme="wcsph", cfl=0.1),
 ]
 
