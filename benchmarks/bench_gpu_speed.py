@@ -129,14 +129,11 @@ def _kernel_breakdown(step, device, steps=3) -> dict:
     for _ in range(steps):
         step()
     results = wp.timing_end()
+    from dropsph_warp.profile import cuda_kernel_name
+
     out: dict[str, float] = {}
     for r in results:
-        name = r.name
-        for cut in ("_cuda_kernel_forward", "_cuda_kernel"):
-            name = name.split(cut)[0]
-        parts = name.rsplit("_", 1)
-        if len(parts) == 2 and len(parts[1]) >= 7 and all(c in "0123456789abcdef" for c in parts[1]):
-            name = parts[0]  # drop the module hash
+        name = cuda_kernel_name(r.name)  # since session 20 without the "forward kernel " prefix
         out[name] = out.get(name, 0.0) + r.elapsed / steps
     return dict(sorted(out.items(), key=lambda kv: -kv[1]))
 
