@@ -46,6 +46,8 @@ class StepProfile:
     steps: int
     wall_ms_per_step: float
     kernels: list[KernelTime] = field(default_factory=list)
+    graph_ms_per_step: float | None = None  # the same scene advanced as one device graph per advance, if it asks
+    graph_steps: int = 0
 
     @property
     def kernel_ms_per_step(self) -> float:
@@ -73,6 +75,11 @@ class StepProfile:
             f"  {'stage':34s} {'ms/step':>9s} {'%':>6s}",
         ]
         lines += [f"  {s:34s} {ms:9.3f} {100 * ms / wall:6.1f}" for s, ms in self.stages().items()]
+        if self.graph_ms_per_step is not None:
+            lines.append(
+                f"  {'as a frame graph (production)':34s} {self.graph_ms_per_step:9.3f} "
+                f"{100 * self.graph_ms_per_step / wall:6.1f}   ({self.graph_steps} steps through Simulation.advance)"
+            )
         lines.append(f"  {'kernel':34s} {'ms/step':>9s} {'%':>6s} {'calls':>6s}  stage")
         for k in sorted(self.kernels, key=lambda k: -k.ms_per_step):
             lines.append(
@@ -137,16 +144,19 @@ def _timed_cpu_launches(calls: dict[str, int], seconds: dict[str, float]):
         wp.launch, wp.launch_tiled = originals["launch"], originals["launch_tiled"]
 
 
-def profile_steps(sim, steps: int = 10, warmup: int = 1) -> StepProfile:
+def profile_steps(sim, steps: int = 10, warmup: int = 1, graph: bool = True) -> StepProfile:
     """Time ``steps`` host-driven steps of ``sim`` per kernel, after ``warmup`` steps (compilation, buffers).
 
-    The simulation advances by ``warmup + steps`` steps. Raises ValueError for steps < 1 or warmup < 0."""
+    With ``graph`` and a simulation that advances as a frame graph (``numerics.frame_graph``), then also time
+    ``Simulation.advance`` over the simulated time the profiled steps took, once to capture and once timed: the
+    production step time (``graph_ms_per_step``). Raises ValueError for steps < 1 or warmup < 0."""
     if steps < 1 or warmup < 0:
         raise ValueError(f"profile: steps must be >= 1 and warmup >= 0 (got steps={steps}, warmup={warmup})")
     device = wp.get_device(sim.device)
     for _ in range(warmup):
         sim.step()
     wp.synchronize_device(device)
+    t_profiled = sim.time
     calls: dict[str, int] = {}
     seconds: dict[str, float] = {}
     if device.is_cuda:
@@ -166,6 +176,15 @@ def profile_steps(sim, steps: int = 10, warmup: int = 1) -> StepProfile:
             for _ in range(steps):
                 sim.step()
         wall = time.perf_counter() - t0
+    graph_ms, graph_steps = None, 0
+    if graph and sim.graph:
+        span = sim.time - t_profiled  # the simulated time of the profiled steps
+        sim.advance(span)  # the first advance captures the graph (and may start with a host step)
+        wp.synchronize_device(device)
+        t0 = time.perf_counter()
+        graph_steps = sim.advance(span)
+        wp.synchronize_device(device)
+        graph_ms = 1e3 * (time.perf_counter() - t0) / max(graph_steps, 1)
     cpu = not device.is_cuda
     planned = {k: s.name for s in step_plan(sim.spec, sim.solver.neighbors.sliced, cpu) for k in s.kernels}
     kernels = [
@@ -179,4 +198,6 @@ def profile_steps(sim, steps: int = 10, warmup: int = 1) -> StepProfile:
         steps=steps,
         wall_ms_per_step=1e3 * wall / steps,
         kernels=kernels,
+        graph_ms_per_step=graph_ms,
+        graph_steps=graph_steps,
     )

@@ -34,12 +34,15 @@ def test_every_kernel_is_timed_in_its_plan_stage():
     assert calls["solve_cg_step"] >= 1.0  # CG iterates at least once a step
     assert 0.0 < prof.kernel_ms_per_step <= prof.wall_ms_per_step  # CPU kernels run inside the timed steps
     assert sum(timed.values()) == pytest.approx(prof.wall_ms_per_step)
-    assert prof.fluid_particles == sim.fluid_count and prof.steps == 2 and sim.steps == 3  # + the warm-up step
+    assert prof.fluid_particles == sim.fluid_count and prof.steps == 2
+    assert prof.graph_ms_per_step > 0 and prof.graph_steps >= 1  # the scene advances as a frame graph
     assert wp.launch.__name__ == "launch"  # Warp's own launch is back
 
 
 def test_a_term_that_is_off_takes_no_time():
-    _, prof = _profile([])  # the default scene has no surface tension
+    sim = dw.Simulation.from_scene(SCENES / "droplet_on_plate.toml", "cpu", SMALL)  # no surface tension
+    prof = profile_steps(sim, 2, graph=False)
+    assert prof.graph_ms_per_step is None and sim.steps == 3  # the warm-up step and the two profiled
     assert not [k for k in prof.kernels if k.stage.startswith("surface_tension") or "normals" in k.name]
 
 
