@@ -40,7 +40,7 @@ Both estimators take fluid neighbours only (a wall is handled by the wetting ter
 import warp as wp
 
 from .cell_grid import cell_slot, query_start, query_stop
-from .params import SphParams
+from .params import SphParams, row_kernel_pair
 from .sph_kernels import cubic_grad, cubic_w
 
 wp.set_module_options({"enable_backward": False})
@@ -111,69 +111,119 @@ def wide_gradient_term(
     return term
 
 
-@wp.kernel
-def compute_wide_normals(
-    grid: wp.uint64,
-    particle_x: wp.array(dtype=wp.vec3),
-    particle_free_surface: wp.array(dtype=wp.int32),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    params: SphParams,
-    wide: float,
-    wide_norm: float,
-    # outputs
-    wide_normal: wp.array(dtype=wp.vec3),
-):
-    # the wp.HashGrid form (the grid holds every particle, fluid and wall); -grad c with grad c = sum V grad W
-    i = wp.tid()
-    wide_normal[i] = wp.vec3(0.0)
-    if not near_free_surface(i, particle_free_surface, neighbor_start, neighbor_count, neighbor_index, params):
-        return
-    xi = particle_x[i]
-    grad_c = wp.vec3(0.0)
-    query = wp.hash_grid_query(grid, xi, wide)
-    j = int(0)
-    while wp.hash_grid_query_next(query, j):
-        grad_c += wide_gradient_term(i, j, xi, particle_x, params, wide, wide_norm)
-    wide_normal[i] = -grad_c
+def _wide_normals_grid(rows: bool):
+    row_wp = wp if rows else None  # see row_kernel_pair: the row form's tid only
+
+    def compute_wide_normals(
+        grid: wp.uint64,
+        particle_x: wp.array(dtype=wp.vec3),
+        particle_free_surface: wp.array(dtype=wp.int32),
+        neighbor_start: wp.array(dtype=wp.int32),
+        neighbor_count: wp.array(dtype=wp.int32),
+        neighbor_index: wp.array(dtype=wp.int32),
+        params: SphParams,
+        wide: float,
+        wide_norm: float,
+        # outputs
+        wide_normal: wp.array(dtype=wp.vec3),
+    ):
+        # the wp.HashGrid form (the grid holds every particle, fluid and wall); -grad c with grad c = sum V grad W.
+        # Row form: every lane walks the query, each takes every block_dim-th candidate (the gathers and the
+        # kernel gradients, the costly part of ~3400 candidates in 3D, are spread over the lanes)
+        if wp.static(rows):
+            i, lane = row_wp.tid()
+            stride = wp.block_dim()
+        else:
+            i = wp.tid()
+            lane = int(0)
+            stride = int(1)
+        if lane == 0:
+            wide_normal[i] = wp.vec3(0.0)
+        if not near_free_surface(i, particle_free_surface, neighbor_start, neighbor_count, neighbor_index, params):
+            return
+        xi = particle_x[i]
+        grad_c = wp.vec3(0.0)
+        query = wp.hash_grid_query(grid, xi, wide)
+        j = int(0)
+        k = int(0)
+        while wp.hash_grid_query_next(query, j):
+            if wp.static(rows):
+                if k % stride == lane:
+                    grad_c += wide_gradient_term(i, j, xi, particle_x, params, wide, wide_norm)
+                k += 1
+            else:
+                grad_c += wide_gradient_term(i, j, xi, particle_x, params, wide, wide_norm)
+        if wp.static(rows):
+            grad_c = wp.tile_extract(wp.tile_sum(wp.tile(grad_c, preserve_type=True)), 0)
+        if lane == 0:
+            wide_normal[i] = -grad_c
+
+    return compute_wide_normals
 
 
-@wp.kernel
-def compute_wide_normals_cells(
-    particle_x: wp.array(dtype=wp.vec3),
-    particle_free_surface: wp.array(dtype=wp.int32),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    params: SphParams,
-    wide: float,
-    wide_norm: float,
-    cell_width_inv: float,
-    dims: wp.vec3i,
-    cell_start: wp.array(dtype=wp.int32),
-    cell_count: wp.array(dtype=wp.int32),
-    cell_points: wp.array(dtype=wp.int32),
-    # outputs
-    wide_normal: wp.array(dtype=wp.vec3),
-):
-    # the CellGrid form (a CUDA frame loop), the same sum in the same order as compute_wide_normals
-    i = wp.tid()
-    wide_normal[i] = wp.vec3(0.0)
-    if not near_free_surface(i, particle_free_surface, neighbor_start, neighbor_count, neighbor_index, params):
-        return
-    xi = particle_x[i]
-    grad_c = wp.vec3(0.0)
-    lo = query_start(xi, wide, cell_width_inv)
-    hi = query_stop(xi, wide, cell_width_inv, dims, lo)
-    for cz in range(lo[2], hi[2] + 1):
-        for cy in range(lo[1], hi[1] + 1):
-            for cx in range(lo[0], hi[0] + 1):
-                s = cell_slot(cx, cy, cz, dims)
-                first = cell_start[s]
-                for m in range(first, first + cell_count[s]):
-                    grad_c += wide_gradient_term(i, cell_points[m], xi, particle_x, params, wide, wide_norm)
-    wide_normal[i] = -grad_c
+def _wide_normals_cells(rows: bool):
+    row_wp = wp if rows else None
+
+    def compute_wide_normals_cells(
+        particle_x: wp.array(dtype=wp.vec3),
+        particle_free_surface: wp.array(dtype=wp.int32),
+        neighbor_start: wp.array(dtype=wp.int32),
+        neighbor_count: wp.array(dtype=wp.int32),
+        neighbor_index: wp.array(dtype=wp.int32),
+        params: SphParams,
+        wide: float,
+        wide_norm: float,
+        cell_width_inv: float,
+        dims: wp.vec3i,
+        cell_start: wp.array(dtype=wp.int32),
+        cell_count: wp.array(dtype=wp.int32),
+        cell_points: wp.array(dtype=wp.int32),
+        # outputs
+        wide_normal: wp.array(dtype=wp.vec3),
+    ):
+        # the CellGrid form (a CUDA frame loop), the same sum in the same order as compute_wide_normals: the
+        # query's cells flattened x fastest, then y, then z. Row form: the lanes take every block_dim-th cell
+        if wp.static(rows):
+            i, lane = row_wp.tid()
+            stride = wp.block_dim()
+        else:
+            i = wp.tid()
+            lane = int(0)
+            stride = int(1)
+        if lane == 0:
+            wide_normal[i] = wp.vec3(0.0)
+        if not near_free_surface(i, particle_free_surface, neighbor_start, neighbor_count, neighbor_index, params):
+            return
+        xi = particle_x[i]
+        grad_c = wp.vec3(0.0)
+        lo = query_start(xi, wide, cell_width_inv)
+        hi = query_stop(xi, wide, cell_width_inv, dims, lo)
+        nx = hi[0] - lo[0] + 1
+        nxy = nx * (hi[1] - lo[1] + 1)
+        c = lane
+        while c < nxy * (hi[2] - lo[2] + 1):
+            cz = lo[2] + c // nxy
+            cy = lo[1] + (c % nxy) // nx
+            cx = lo[0] + c % nx
+            s = cell_slot(cx, cy, cz, dims)
+            first = cell_start[s]
+            for m in range(first, first + cell_count[s]):
+                grad_c += wide_gradient_term(i, cell_points[m], xi, particle_x, params, wide, wide_norm)
+            c += stride
+        if wp.static(rows):
+            grad_c = wp.tile_extract(wp.tile_sum(wp.tile(grad_c, preserve_type=True)), 0)
+        if lane == 0:
+            wide_normal[i] = -grad_c
+
+    return compute_wide_normals_cells
+
+
+# Row kernels (a block of lanes per particle, the GPU's small scenes) and their thread twins (``_plain``); the
+# wide query visits ~3400 candidates per particle in 3D, one thread's serial chain of dependent loads
+compute_wide_normals, compute_wide_normals_plain = row_kernel_pair(_wide_normals_grid, "compute_wide_normals")
+compute_wide_normals_cells, compute_wide_normals_cells_plain = row_kernel_pair(
+    _wide_normals_cells, "compute_wide_normals_cells"
+)
 
 
 @wp.kernel

@@ -1,0 +1,43 @@
+"""The wide-normal colour gradient's row kernels (session 20: a block of lanes per particle splits the ~3400
+candidates of the support-2h query in 3D; the GPU's small scenes) sum in the thread kernels' order on the CPU,
+where a block is one lane: the HashGrid form host-driven and the CellGrid form inside a frame loop, bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import load_scene
+
+from dropsph_warp import Simulation
+
+WIDE = [
+    "numerics.particle_spacing=5e-4",
+    "output.fps=4000.0",
+    "numerics.step_retries=0",
+    "physics.surface_tension=0.072",
+    'physics.surface_tension_model="laplace_pressure"',
+    'physics.wetting="contact_angle"',
+    'numerics.curvature_estimator="wide_normal"',
+]
+
+
+def _wide(sim) -> np.ndarray:
+    return next(t.wide_normals for t in sim.solver.terms if getattr(t, "wide_normals", None) is not None).numpy()
+
+
+@pytest.mark.parametrize("cell_grid", [False, True])
+def test_wide_normal_row_kernels_equal_thread_kernels_on_cpu(cell_grid):
+    spec = load_scene("droplet_on_plate.toml", *WIDE)
+    threads = Simulation(spec, "cpu", row_kernels=False)
+    rows = Simulation(spec, "cpu", graph=cell_grid, row_kernels=True)
+    if cell_grid:
+        rows.solver.set_cell_grid(True)  # what a CUDA frame loop runs: compute_wide_normals_cells
+        rows.solver.graph_mode = "loop"
+    for _ in range(2):
+        threads.advance_frame()
+        rows.advance_frame()
+    assert rows.steps == threads.steps > 4
+    assert np.abs(_wide(threads)).max() > 0  # the wide normals were computed
+    np.testing.assert_array_equal(_wide(rows), _wide(threads))
+    np.testing.assert_array_equal(rows.positions(), threads.positions())
+    np.testing.assert_array_equal(rows.pressure(), threads.pressure())
