@@ -60,6 +60,7 @@ class NeighborList:
         self.radius = radius
         self.device = device
         self.sliced = sliced
+        self.row_kernels = False  # the CellGrid build as row kernels (a block of lanes per particle; set by the solver)
         self._serial = wp.get_device(device).is_cpu if serial is None else serial
         self._total = wp.zeros(1, dtype=wp.int32, device=device)  # the serial build's entry count
         self.slice_size = wp.zeros(0, dtype=wp.int32, device=device)
@@ -147,7 +148,7 @@ class NeighborList:
         else:
             count_kernel, grid_args = nk.count_neighbors, None
             inputs = [self.grid.id, particle_x, self.radius]
-        wp.launch(count_kernel, dim=fluid_count, inputs=inputs, outputs=[self.count], device=self.device)
+        self._launch(count_kernel, fluid_count, inputs, [self.count])
         if self.sliced:
             self._slice_offsets(fluid_count)
         else:
@@ -175,7 +176,13 @@ class NeighborList:
             fill_kernel, inputs = ck.fill_neighbors_cells, [particle_x, self.radius, *grid_args, *row_args]
         else:
             fill_kernel, inputs = nk.fill_neighbors, [self.grid.id, particle_x, self.radius, *row_args]
-        wp.launch(fill_kernel, dim=fluid_count, inputs=inputs, outputs=[self.index, self.count], device=self.device)
+        self._launch(fill_kernel, fluid_count, inputs, [self.index, self.count])
+
+    def _launch(self, kernel, n: int, inputs: list, outputs: list) -> None:
+        """A list-building kernel: the CellGrid's in row form when ``row_kernels`` (they have one), else thread form."""
+        from .pressure_solvers import launch_rows
+
+        launch_rows(kernel, n, inputs, outputs, self.device, self.row_kernels and self.cell_grid)
 
     def _fit(self, total: int) -> bool:
         """Grow the list to hold ``total`` entries, if it cannot; True if it grew (host path only)."""

@@ -117,6 +117,7 @@ class Solver(FrameGraphSolver):
         if sliced is None:
             sliced = cuda and not self.rows
         self.neighbors.sliced = sliced
+        self.neighbors.row_kernels = self.rows  # the CellGrid build's row kernels with the passes'
         if self._auto_cache:
             self.cache_ppe_coefficients = not cuda or sliced
         if not self.cache_ppe_coefficients:

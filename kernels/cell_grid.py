@@ -21,6 +21,7 @@ counts (cell_start) -> ``scatter_points`` (atomic cursor per slot: an arbitrary 
 import warp as wp
 
 from .neighbors import append_entry, is_neighbor
+from .params import row_kernel_pair
 
 wp.set_module_options({"enable_backward": False})
 
@@ -125,67 +126,141 @@ def sort_cells(
         cell_points[b + 1] = v
 
 
-@wp.kernel
-def count_neighbors_cells(
-    particle_x: wp.array(dtype=wp.vec3),
-    radius: float,
-    cell_width_inv: float,
+@wp.func
+def _cell_of(q: int, lo: wp.vec3i, nx: int, nxy: int, dims: wp.vec3i):
+    """Slot of the q-th cell of a query box from ``lo`` (x fastest, then y, then z: the query's order)."""
+    return cell_slot(lo[0] + q % nx, lo[1] + (q % nxy) // nx, lo[2] + q // nxy, dims)
+
+
+@wp.func
+def _count_cells(
+    i: int,
+    xi: wp.vec3,
+    r2: float,
+    q0: int,
+    q1: int,
+    lo: wp.vec3i,
+    nx: int,
+    nxy: int,
     dims: wp.vec3i,
+    particle_x: wp.array(dtype=wp.vec3),
     cell_start: wp.array(dtype=wp.int32),
     cell_count: wp.array(dtype=wp.int32),
     cell_points: wp.array(dtype=wp.int32),
-    # outputs
-    neighbor_count: wp.array(dtype=wp.int32),
 ):
-    i = wp.tid()
-    xi = particle_x[i]
-    r2 = radius * radius
-    lo = query_start(xi, radius, cell_width_inv)
-    hi = query_stop(xi, radius, cell_width_inv, dims, lo)
+    """Neighbours of i in the query cells [q0, q1)."""
     n = int(0)
-    for cz in range(lo[2], hi[2] + 1):
-        for cy in range(lo[1], hi[1] + 1):
-            for cx in range(lo[0], hi[0] + 1):
-                s = cell_slot(cx, cy, cz, dims)
-                first = cell_start[s]
-                for k in range(first, first + cell_count[s]):
-                    j = cell_points[k]
-                    if is_neighbor(i, j, xi, particle_x[j], r2):
-                        n += 1
-    neighbor_count[i] = n
+    for q in range(q0, q1):
+        s = _cell_of(q, lo, nx, nxy, dims)
+        first = cell_start[s]
+        for k in range(first, first + cell_count[s]):
+            j = cell_points[k]
+            if is_neighbor(i, j, xi, particle_x[j], r2):
+                n += 1
+    return n
 
 
-@wp.kernel
-def fill_neighbors_cells(
-    particle_x: wp.array(dtype=wp.vec3),
-    radius: float,
-    cell_width_inv: float,
-    dims: wp.vec3i,
-    cell_start: wp.array(dtype=wp.int32),
-    cell_count: wp.array(dtype=wp.int32),
-    cell_points: wp.array(dtype=wp.int32),
-    neighbor_start: wp.array(dtype=wp.int32),
-    stride: int,
-    capacity: int,
-    # outputs
-    neighbor_index: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-):
-    # the rows of fill_neighbors (kernels/neighbors.py: the same test and append), from this grid
-    i = wp.tid()
-    xi = particle_x[i]
-    r2 = radius * radius
-    lo = query_start(xi, radius, cell_width_inv)
-    hi = query_stop(xi, radius, cell_width_inv, dims, lo)
-    k = neighbor_start[i]
-    for cz in range(lo[2], hi[2] + 1):
-        for cy in range(lo[1], hi[1] + 1):
-            for cx in range(lo[0], hi[0] + 1):
-                s = cell_slot(cx, cy, cz, dims)
-                first = cell_start[s]
-                for m in range(first, first + cell_count[s]):
-                    j = cell_points[m]
-                    if is_neighbor(i, j, xi, particle_x[j], r2):
-                        k = append_entry(neighbor_index, k, stride, capacity, j)
-    if k - stride >= capacity:
-        neighbor_count[i] = 0  # a row that does not fit is emptied: later passes never read past the list
+def _count_neighbors_cells(rows: bool):
+    # Row form (a block of lanes per particle, the GPU's small scenes): the query's cells (27 in 3D) cut into
+    # contiguous runs, one per lane, the lanes' counts added by a tile sum
+    row_wp = wp if rows else None
+
+    def count_neighbors_cells(
+        particle_x: wp.array(dtype=wp.vec3),
+        radius: float,
+        cell_width_inv: float,
+        dims: wp.vec3i,
+        cell_start: wp.array(dtype=wp.int32),
+        cell_count: wp.array(dtype=wp.int32),
+        cell_points: wp.array(dtype=wp.int32),
+        # outputs
+        neighbor_count: wp.array(dtype=wp.int32),
+    ):
+        if wp.static(rows):
+            i, lane = row_wp.tid()
+            lanes = wp.block_dim()
+        else:
+            i = wp.tid()
+            lane = int(0)
+            lanes = int(1)
+        xi = particle_x[i]
+        lo = query_start(xi, radius, cell_width_inv)
+        hi = query_stop(xi, radius, cell_width_inv, dims, lo)
+        nx = hi[0] - lo[0] + 1
+        nxy = nx * (hi[1] - lo[1] + 1)
+        cells = nxy * (hi[2] - lo[2] + 1)
+        run = (cells + lanes - 1) // lanes
+        q0 = wp.min(lane * run, cells)
+        q1 = wp.min(q0 + run, cells)
+        n = _count_cells(
+            i, xi, radius * radius, q0, q1, lo, nx, nxy, dims, particle_x, cell_start, cell_count, cell_points
+        )
+        if wp.static(rows):
+            n = wp.tile_extract(wp.tile_sum(wp.tile(n)), 0)
+        if lane == 0:
+            neighbor_count[i] = n
+
+    return count_neighbors_cells
+
+
+def _fill_neighbors_cells(rows: bool):
+    # Row form: the same runs of cells; each lane writes its entries after those of the lanes before it (a tile
+    # scan of their counts), so the row is the thread form's entry for entry
+    row_wp = wp if rows else None
+
+    def fill_neighbors_cells(
+        particle_x: wp.array(dtype=wp.vec3),
+        radius: float,
+        cell_width_inv: float,
+        dims: wp.vec3i,
+        cell_start: wp.array(dtype=wp.int32),
+        cell_count: wp.array(dtype=wp.int32),
+        cell_points: wp.array(dtype=wp.int32),
+        neighbor_start: wp.array(dtype=wp.int32),
+        stride: int,
+        capacity: int,
+        # outputs
+        neighbor_index: wp.array(dtype=wp.int32),
+        neighbor_count: wp.array(dtype=wp.int32),
+    ):
+        if wp.static(rows):
+            i, lane = row_wp.tid()
+            lanes = wp.block_dim()
+        else:
+            i = wp.tid()
+            lane = int(0)
+            lanes = int(1)
+        xi = particle_x[i]
+        r2 = radius * radius
+        lo = query_start(xi, radius, cell_width_inv)
+        hi = query_stop(xi, radius, cell_width_inv, dims, lo)
+        nx = hi[0] - lo[0] + 1
+        nxy = nx * (hi[1] - lo[1] + 1)
+        cells = nxy * (hi[2] - lo[2] + 1)
+        run = (cells + lanes - 1) // lanes
+        q0 = wp.min(lane * run, cells)
+        q1 = wp.min(q0 + run, cells)
+        k = neighbor_start[i]
+        last = int(0)
+        if wp.static(rows):
+            mine = _count_cells(i, xi, r2, q0, q1, lo, nx, nxy, dims, particle_x, cell_start, cell_count, cell_points)
+            k += wp.tile_extract(wp.tile_scan_exclusive(wp.tile(mine)), lane) * stride
+            last = neighbor_start[i] + (wp.tile_extract(wp.tile_sum(wp.tile(mine)), 0) - 1) * stride
+        for q in range(q0, q1):
+            s = _cell_of(q, lo, nx, nxy, dims)
+            first = cell_start[s]
+            for m in range(first, first + cell_count[s]):
+                j = cell_points[m]
+                if is_neighbor(i, j, xi, particle_x[j], r2):
+                    k = append_entry(neighbor_index, k, stride, capacity, j)
+        if wp.static(not rows):
+            last = k - stride
+        if lane == 0 and last >= capacity:
+            neighbor_count[i] = 0  # a row that does not fit is emptied: later passes never read past the list
+
+    return fill_neighbors_cells
+
+
+# the rows of count_neighbors / fill_neighbors (kernels/neighbors.py: the same test and append), from this grid
+count_neighbors_cells, count_neighbors_cells_plain = row_kernel_pair(_count_neighbors_cells, "count_neighbors_cells")
+fill_neighbors_cells, fill_neighbors_cells_plain = row_kernel_pair(_fill_neighbors_cells, "fill_neighbors_cells")

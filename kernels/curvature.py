@@ -181,8 +181,9 @@ def _wide_normals_cells(rows: bool):
         # outputs
         wide_normal: wp.array(dtype=wp.vec3),
     ):
-        # the CellGrid form (a CUDA frame loop), the same sum in the same order as compute_wide_normals: the
-        # query's cells flattened x fastest, then y, then z. Row form: the lanes take every block_dim-th cell
+        # the CellGrid form (a CUDA frame loop), the same sum in the same order as compute_wide_normals (the query's
+        # cells x fastest, then y, then z); row form: the lanes take every block_dim-th candidate, as the HashGrid
+        # form's lanes do, so a frame loop's partial sums are the host-driven step's, bit for bit, on a GPU too
         if wp.static(rows):
             i, lane = row_wp.tid()
             stride = wp.block_dim()
@@ -198,18 +199,19 @@ def _wide_normals_cells(rows: bool):
         grad_c = wp.vec3(0.0)
         lo = query_start(xi, wide, cell_width_inv)
         hi = query_stop(xi, wide, cell_width_inv, dims, lo)
-        nx = hi[0] - lo[0] + 1
-        nxy = nx * (hi[1] - lo[1] + 1)
-        c = lane
-        while c < nxy * (hi[2] - lo[2] + 1):
-            cz = lo[2] + c // nxy
-            cy = lo[1] + (c % nxy) // nx
-            cx = lo[0] + c % nx
-            s = cell_slot(cx, cy, cz, dims)
-            first = cell_start[s]
-            for m in range(first, first + cell_count[s]):
-                grad_c += wide_gradient_term(i, cell_points[m], xi, particle_x, params, wide, wide_norm)
-            c += stride
+        k = int(0)
+        for cz in range(lo[2], hi[2] + 1):
+            for cy in range(lo[1], hi[1] + 1):
+                for cx in range(lo[0], hi[0] + 1):
+                    s = cell_slot(cx, cy, cz, dims)
+                    first = cell_start[s]
+                    for m in range(first, first + cell_count[s]):
+                        if wp.static(rows):
+                            if k % stride == lane:
+                                grad_c += wide_gradient_term(i, cell_points[m], xi, particle_x, params, wide, wide_norm)
+                            k += 1
+                        else:
+                            grad_c += wide_gradient_term(i, cell_points[m], xi, particle_x, params, wide, wide_norm)
         if wp.static(rows):
             grad_c = wp.tile_extract(wp.tile_sum(wp.tile(grad_c, preserve_type=True)), 0)
         if lane == 0:

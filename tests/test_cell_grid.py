@@ -82,3 +82,23 @@ def test_frame_loop_on_the_cell_grid_equals_hash_grid_steps(mode, estimator):
     assert graph.steps == eager.steps > 4
     np.testing.assert_array_equal(graph.positions(), eager.positions())
     np.testing.assert_array_equal(graph.pressure(), eager.pressure())
+
+
+@pytest.mark.parametrize("sliced", [False, True])
+def test_cell_grid_row_kernels_build_the_thread_kernels_lists(sliced):
+    """count/fill_neighbors_cells as row kernels (the GPU's small scenes: the query's cells in runs, one per lane,
+    entries placed by a tile scan of the lanes' counts): on the CPU, a block of one lane, the lists are the thread
+    form's, entry for entry, and an overflowing row is emptied the same way."""
+    pts, x = point_cloud(900, 3, 23, snap=3e-4)
+    lists = []
+    for rows in (False, True):
+        nl = NeighborList(0.0012, 3, "cpu", cell_grid=True, sliced=sliced, serial=False)
+        nl.row_kernels = rows
+        nl.build(x, 700)
+        lists.append(nl)
+    assert_same_lists(*lists)
+    assert lists[1].as_sets() == brute_force_neighbors(pts, 700, 0.0012)
+    full = lists[0].total
+    flagged = [build_into_a_third(nl, x, 700, full) for nl in lists]
+    assert [int(f[0].numpy()[0]) for f in flagged] == [full, full]
+    np.testing.assert_array_equal(lists[0].count.numpy(), lists[1].count.numpy())
