@@ -75,6 +75,7 @@ class FrameGraphSolver:
         if nb.cell_grid == on:
             return
         new = self._neighbor_list(sliced=nb.sliced, cell_grid=on)
+        new.row_kernels = nb.row_kernels
         new.reserve(self.model.particle_count, nb.index.shape[0])
         self.neighbors = new
         self._graphs.clear()
@@ -262,6 +263,7 @@ class FrameGraphSolver:
             nb.reserve(self.model.particle_count, max(nb.index.shape[0], int(nb.total * 1.15) + 1024))
             nb.reserve_rows(n)
             self._prepare_capture(n)
+            nb.check_row_build(a.particle_x, n)  # once, outside the capture: the row kernels' lists or the threads'
             key = (id(a), id(b), n, nb.index.shape[0], loop, guard is not None)
             limits = self._limits()
             running = self.flags[stk.RUNNING : stk.RUNNING + 1]

@@ -61,6 +61,7 @@ class NeighborList:
         self.device = device
         self.sliced = sliced
         self.row_kernels = False  # the CellGrid build as row kernels (a block of lanes per particle; set by the solver)
+        self._row_build = None  # None: not yet checked against the thread form; then whether it matched
         self._serial = wp.get_device(device).is_cpu if serial is None else serial
         self._total = wp.zeros(1, dtype=wp.int32, device=device)  # the serial build's entry count
         self.slice_size = wp.zeros(0, dtype=wp.int32, device=device)
@@ -179,10 +180,39 @@ class NeighborList:
         self._launch(fill_kernel, fluid_count, inputs, [self.index, self.count])
 
     def _launch(self, kernel, n: int, inputs: list, outputs: list) -> None:
-        """A list-building kernel: the CellGrid's in row form when ``row_kernels`` (they have one), else thread form."""
+        """A list-building kernel: the CellGrid's in row form when ``row_kernels`` (they have one, and it has not
+        failed :meth:`check_row_build`), else the thread form."""
         from .pressure_solvers import launch_rows
 
-        launch_rows(kernel, n, inputs, outputs, self.device, self.row_kernels and self.cell_grid)
+        launch_rows(kernel, n, inputs, outputs, self.device, self._rows_in_use())
+
+    def _rows_in_use(self) -> bool:
+        return self.row_kernels and self.cell_grid and self._row_build is not False
+
+    def check_row_build(self, particle_x: wp.array, fluid_count: int) -> bool:
+        """Build the lists once with the CellGrid's row kernels and once with its thread kernels (host path, outside
+        any capture) and keep the row kernels only if the two agree entry for entry; a mismatch warns and falls back
+        to the thread kernels for good. Returns whether the row kernels are in use; a no-op after the first call or
+        without row kernels. (The row form's lanes exist only on a GPU: on the CPU a block is one lane.)"""
+        if not (self.row_kernels and self.cell_grid) or self._row_build is not None:
+            return self._rows_in_use()
+        self._row_build = True
+        self.build(particle_x, fluid_count)
+        rows = [a.numpy().copy() for a in (self.start, self.count)] + [self.index.numpy()[: self.total].copy()]
+        self._row_build = False
+        self.build(particle_x, fluid_count)
+        threads = [a.numpy() for a in (self.start, self.count)] + [self.index.numpy()[: self.total]]
+        self._row_build = all(np.array_equal(r, t) for r, t in zip(rows, threads, strict=True))
+        if not self._row_build:
+            import warnings
+
+            warnings.warn(
+                f"the CellGrid neighbour build's row kernels gave other lists than its thread kernels on "
+                f"{self.device}; using the thread kernels",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+        return self._row_build
 
     def _fit(self, total: int) -> bool:
         """Grow the list to hold ``total`` entries, if it cannot; True if it grew (host path only)."""

@@ -9,6 +9,7 @@ from conftest import assert_same_lists, build_into_a_third, load_scene, point_cl
 
 from dropsph_warp import Simulation
 from dropsph_warp.cell_grid import CellGrid
+from dropsph_warp.kernels import cell_grid as ck
 from dropsph_warp.kernels import step as stk
 from dropsph_warp.neighbors import NeighborList, brute_force_neighbors
 
@@ -102,3 +103,28 @@ def test_cell_grid_row_kernels_build_the_thread_kernels_lists(sliced):
     flagged = [build_into_a_third(nl, x, 700, full) for nl in lists]
     assert [int(f[0].numpy()[0]) for f in flagged] == [full, full]
     np.testing.assert_array_equal(lists[0].count.numpy(), lists[1].count.numpy())
+
+
+def test_row_build_is_checked_once_and_falls_back_on_a_mismatch(monkeypatch):
+    pts, x = point_cloud(500, 3, 29, snap=3e-4)
+    good = NeighborList(0.0012, 3, "cpu", cell_grid=True, serial=False)
+    good.row_kernels = True
+    assert good.check_row_build(x, 400) and good.check_row_build(x, 400)  # agrees (one lane), checked once
+
+    bad = NeighborList(0.0012, 3, "cpu", cell_grid=True, serial=False)
+    bad.row_kernels = True
+    launch = bad._launch
+
+    def corrupting(kernel, n, inputs, outputs):  # a row form that would write another list
+        launch(kernel, n, inputs, outputs)
+        if bad._rows_in_use() and kernel is ck.fill_neighbors_cells:
+            idx = bad.index.numpy()
+            idx[[0, 1]] = idx[[1, 0]]
+            bad.index.assign(idx)
+
+    monkeypatch.setattr(bad, "_launch", corrupting)
+    with pytest.warns(RuntimeWarning, match="row kernels gave other lists"):
+        assert not bad.check_row_build(x, 400)
+    assert not bad._rows_in_use()
+    bad.build(x, 400)
+    assert bad.as_sets() == brute_force_neighbors(pts, 400, 0.0012)
