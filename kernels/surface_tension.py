@@ -20,7 +20,7 @@ planar integral of C equals the volume integral of the 3D kernel (0.23512).
 
 import warp as wp
 
-from .params import SphParams
+from .params import SphParams, row_kernel_pair
 from .sph_kernels import cubic_grad, cubic_w
 
 wp.set_module_options({"enable_backward": False})
@@ -54,28 +54,48 @@ def cohesion_pair(r: float, h: float, cp: CohesionParams):
     return cohesion_c(r, h, cp.cohesion_norm) - cp.repulsion * cubic_w(r, cp.repulsion_support, cp.repulsion_norm)
 
 
-@wp.kernel
-def compute_normals(
-    particle_x: wp.array(dtype=wp.vec3),
-    particle_density: wp.array(dtype=float),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    params: SphParams,
-    # outputs
-    particle_normal: wp.array(dtype=wp.vec3),
-):
-    i = wp.tid()
-    xi = particle_x[i]
-    n = wp.vec3(0.0)
-    start = neighbor_start[i]
-    for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
-        j = neighbor_index[k]
-        if j < params.fluid_count:
-            rij = xi - particle_x[j]
-            r = wp.length(rij)
-            n -= (params.mass / particle_density[j]) * cubic_grad(rij, r, params.support, params.kernel_norm)
-    particle_normal[i] = params.support * n
+def _compute_normals(rows: bool):
+    row_wp = wp if rows else None  # see row_kernel_pair: the row form's tid only
+
+    def compute_normals(
+        particle_x: wp.array(dtype=wp.vec3),
+        particle_density: wp.array(dtype=float),
+        neighbor_start: wp.array(dtype=wp.int32),
+        neighbor_count: wp.array(dtype=wp.int32),
+        neighbor_index: wp.array(dtype=wp.int32),
+        params: SphParams,
+        # outputs
+        particle_normal: wp.array(dtype=wp.vec3),
+    ):
+        if wp.static(rows):
+            i, lane = row_wp.tid()
+            stride = wp.block_dim()
+        else:
+            i = wp.tid()
+            lane = int(0)
+            stride = int(1)
+        xi = particle_x[i]
+        n = wp.vec3(0.0)
+        start = neighbor_start[i]
+        k = start + lane * params.neighbor_stride
+        end = start + neighbor_count[i] * params.neighbor_stride
+        while k < end:
+            j = neighbor_index[k]
+            if j < params.fluid_count:
+                rij = xi - particle_x[j]
+                r = wp.length(rij)
+                n -= (params.mass / particle_density[j]) * cubic_grad(rij, r, params.support, params.kernel_norm)
+            k += stride * params.neighbor_stride
+        if wp.static(rows):
+            n = wp.tile_extract(wp.tile_sum(wp.tile(n, preserve_type=True)), 0)
+        if lane == 0:
+            particle_normal[i] = params.support * n
+
+    return compute_normals
+
+
+# row kernel (a block of lanes per particle: the GPU's small scenes) and its thread twin compute_normals_plain
+compute_normals, compute_normals_plain = row_kernel_pair(_compute_normals, "compute_normals")
 
 
 @wp.kernel
@@ -120,34 +140,60 @@ def eval_surface_tension_akinci(
     particle_acc[i] = particle_acc[i] + cp.gamma * acc
 
 
-@wp.kernel
-def smooth_surface_pressure(
-    particle_x: wp.array(dtype=wp.vec3),
-    particle_free_surface: wp.array(dtype=wp.int32),
-    surface_pressure_in: wp.array(dtype=float),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    params: SphParams,
-    # outputs
-    surface_pressure_out: wp.array(dtype=float),
-):
-    # Kernel average over the surface layer: a lattice surface is a staircase whose per-particle curvature
-    # is zero on facets and large at steps; the Laplace pressure needs the curvature of the smooth surface.
-    i = wp.tid()
-    if particle_free_surface[i] == 0:
-        surface_pressure_out[i] = 0.0
-        return
-    xi = particle_x[i]
-    w0 = cubic_w(0.0, params.support, params.kernel_norm)
-    num = w0 * surface_pressure_in[i]
-    den = w0
-    start = neighbor_start[i]
-    for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
-        j = neighbor_index[k]
-        if j < params.fluid_count:
-            if particle_free_surface[j] != 0:
-                w = cubic_w(wp.length(xi - particle_x[j]), params.support, params.kernel_norm)
-                num += w * surface_pressure_in[j]
-                den += w
-    surface_pressure_out[i] = num / den
+def _smooth_surface_pressure(rows: bool):
+    row_wp = wp if rows else None
+
+    def smooth_surface_pressure(
+        particle_x: wp.array(dtype=wp.vec3),
+        particle_free_surface: wp.array(dtype=wp.int32),
+        surface_pressure_in: wp.array(dtype=float),
+        neighbor_start: wp.array(dtype=wp.int32),
+        neighbor_count: wp.array(dtype=wp.int32),
+        neighbor_index: wp.array(dtype=wp.int32),
+        params: SphParams,
+        # outputs
+        surface_pressure_out: wp.array(dtype=float),
+    ):
+        # Kernel average over the surface layer: a lattice surface is a staircase whose per-particle curvature
+        # is zero on facets and large at steps; the Laplace pressure needs the curvature of the smooth surface.
+        if wp.static(rows):
+            i, lane = row_wp.tid()
+            stride = wp.block_dim()
+        else:
+            i = wp.tid()
+            lane = int(0)
+            stride = int(1)
+        if particle_free_surface[i] == 0:
+            if lane == 0:
+                surface_pressure_out[i] = 0.0
+            return
+        xi = particle_x[i]
+        num = float(0.0)
+        den = float(0.0)
+        if lane == 0:
+            w0 = cubic_w(0.0, params.support, params.kernel_norm)
+            num = w0 * surface_pressure_in[i]
+            den = w0
+        start = neighbor_start[i]
+        k = start + lane * params.neighbor_stride
+        end = start + neighbor_count[i] * params.neighbor_stride
+        while k < end:
+            j = neighbor_index[k]
+            if j < params.fluid_count:
+                if particle_free_surface[j] != 0:
+                    w = cubic_w(wp.length(xi - particle_x[j]), params.support, params.kernel_norm)
+                    num += w * surface_pressure_in[j]
+                    den += w
+            k += stride * params.neighbor_stride
+        if wp.static(rows):
+            num = wp.tile_extract(wp.tile_sum(wp.tile(num)), 0)
+            den = wp.tile_extract(wp.tile_sum(wp.tile(den)), 0)
+        if lane == 0:
+            surface_pressure_out[i] = num / den
+
+    return smooth_surface_pressure
+
+
+smooth_surface_pressure, smooth_surface_pressure_plain = row_kernel_pair(
+    _smooth_surface_pressure, "smooth_surface_pressure"
+)
