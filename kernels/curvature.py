@@ -228,94 +228,122 @@ compute_wide_normals_cells, compute_wide_normals_cells_plain = row_kernel_pair(
 )
 
 
-@wp.kernel
-def compute_surface_curvature(
-    particle_x: wp.array(dtype=wp.vec3),
-    particle_normal: wp.array(dtype=wp.vec3),
-    wide_normal: wp.array(dtype=wp.vec3),
-    particle_free_surface: wp.array(dtype=wp.int32),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    params: SphParams,
-    normal_threshold: float,
-    sigma: float,
-    use_wide: int,
-    wide_min: float,
-    # outputs
-    surface_pressure: wp.array(dtype=float),
-):
-    # surface_pressure = sigma kappa on free-surface particles (0 elsewhere); see the module docstring
-    i = wp.tid()
-    surface_pressure[i] = 0.0
-    if particle_free_surface[i] == 0:
-        return
-    xi = particle_x[i]
-    dim1 = float(params.dimension - 1)
-    # surface-layer sums (the "surface_layer" estimator, and the fallback)
-    ni = particle_normal[i]
-    li = wp.length(ni)
-    layer = li > normal_threshold
-    nhat_i = wp.vec3(0.0)
-    if layer:
-        nhat_i = ni / li
-    div_n = float(0.0)
-    div_x = float(0.0)
-    # renormalised-gradient sums of the wide normals (stored as -grad c: |grad c| tells a sheet thinner than 2h)
-    wide_ok = use_wide != 0 and wp.length(wide_normal[i]) > wide_min
-    wi = unit_or_zero(wide_normal[i])
-    direction_min = wide_min * (DIRECTION_MIN / WIDE_MIN_FRACTION)  # |grad c| a neighbour's normal needs
-    moment = wp.mat33(0.0)
-    grad_n = wp.mat33(0.0)
-    offset = float(0.0)
-    weight = float(0.0)
-    outward = float(0.0)
-    start = neighbor_start[i]
-    for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
-        j = neighbor_index[k]
-        if j < params.fluid_count:
-            rij = xi - particle_x[j]
-            r = wp.length(rij)
-            gw = params.volume * cubic_grad(rij, r, params.support, params.kernel_norm)
-            if layer:
-                nj = particle_normal[j]
-                lj = wp.length(nj)
-                if lj > normal_threshold:
-                    div_n += wp.dot(nj / lj - nhat_i, gw)
-                    div_x -= wp.dot(rij, gw)
-            if wide_ok:
-                # a normal with a direction, on this side of the liquid (not the far face of a thin sheet)
-                wide_j = wide_normal[j]
-                length_j = wp.length(wide_j)
-                wj = wp.vec3(0.0)
-                if length_j > direction_min:
-                    wj = wide_j / length_j
-                if wp.dot(wj, wi) > 0.0:
-                    moment += wp.outer(-rij, gw)
-                    grad_n += wp.outer(wj - wi, gw)
-                    w = cubic_w(r, params.support, params.kernel_norm)
-                    along = -wp.dot(rij, wi)
-                    offset += w * along
-                    weight += w
-                    outward = wp.max(outward, along)
-    kappa = float(0.0)
-    have = False
-    if wide_ok and layer and div_x > 0.1:
-        # a feature smaller than the wide support (a sheet's rim): the layer estimate resolves it, 2h does not
-        if div_n / div_x * params.support > SMALL_RADIUS:
-            wide_ok = False
-    if wide_ok and weight > 0.0:
-        if params.dimension == 2:
-            moment[2, 2] = 1.0
-        if wp.abs(wp.determinant(moment)) > DET_MIN:
-            g = grad_n * wp.inverse(moment)
-            kappa = g[0, 0] + g[1, 1] + g[2, 2]
-            kappa = kappa / (1.0 - kappa * (offset / weight) / dim1)  # at x_i, not at the centroid
-            depth = 0.5 * params.spacing + outward
-            kappa = kappa / (1.0 + kappa * depth / dim1)  # at the surface
+def _surface_curvature(rows: bool):
+    row_wp = wp if rows else None
+
+    def compute_surface_curvature(
+        particle_x: wp.array(dtype=wp.vec3),
+        particle_normal: wp.array(dtype=wp.vec3),
+        wide_normal: wp.array(dtype=wp.vec3),
+        particle_free_surface: wp.array(dtype=wp.int32),
+        neighbor_start: wp.array(dtype=wp.int32),
+        neighbor_count: wp.array(dtype=wp.int32),
+        neighbor_index: wp.array(dtype=wp.int32),
+        params: SphParams,
+        normal_threshold: float,
+        sigma: float,
+        use_wide: int,
+        wide_min: float,
+        # outputs
+        surface_pressure: wp.array(dtype=float),
+    ):
+        # surface_pressure = sigma kappa on free-surface particles (0 elsewhere); see the module docstring
+        if wp.static(rows):
+            i, lane = row_wp.tid()
+            stride = wp.block_dim()
+        else:
+            i = wp.tid()
+            lane = int(0)
+            stride = int(1)
+        if lane == 0:
+            surface_pressure[i] = 0.0
+        if particle_free_surface[i] == 0:
+            return
+        xi = particle_x[i]
+        dim1 = float(params.dimension - 1)
+        # surface-layer sums (the "surface_layer" estimator, and the fallback)
+        ni = particle_normal[i]
+        li = wp.length(ni)
+        layer = li > normal_threshold
+        nhat_i = wp.vec3(0.0)
+        if layer:
+            nhat_i = ni / li
+        div_n = float(0.0)
+        div_x = float(0.0)
+        # renormalised-gradient sums of the wide normals (stored as -grad c: |grad c| tells a sheet thinner than 2h)
+        wide_ok = use_wide != 0 and wp.length(wide_normal[i]) > wide_min
+        wi = unit_or_zero(wide_normal[i])
+        direction_min = wide_min * (DIRECTION_MIN / WIDE_MIN_FRACTION)  # |grad c| a neighbour's normal needs
+        moment = wp.mat33(0.0)
+        grad_n = wp.mat33(0.0)
+        offset = float(0.0)
+        weight = float(0.0)
+        outward = float(0.0)
+        start = neighbor_start[i]
+        k = start + lane * params.neighbor_stride
+        end = start + neighbor_count[i] * params.neighbor_stride
+        while k < end:
+            j = neighbor_index[k]
+            k += stride * params.neighbor_stride
+            if j < params.fluid_count:
+                rij = xi - particle_x[j]
+                r = wp.length(rij)
+                gw = params.volume * cubic_grad(rij, r, params.support, params.kernel_norm)
+                if layer:
+                    nj = particle_normal[j]
+                    lj = wp.length(nj)
+                    if lj > normal_threshold:
+                        div_n += wp.dot(nj / lj - nhat_i, gw)
+                        div_x -= wp.dot(rij, gw)
+                if wide_ok:
+                    # a normal with a direction, on this side of the liquid (not the far face of a thin sheet)
+                    wide_j = wide_normal[j]
+                    length_j = wp.length(wide_j)
+                    wj = wp.vec3(0.0)
+                    if length_j > direction_min:
+                        wj = wide_j / length_j
+                    if wp.dot(wj, wi) > 0.0:
+                        moment += wp.outer(-rij, gw)
+                        grad_n += wp.outer(wj - wi, gw)
+                        w = cubic_w(r, params.support, params.kernel_norm)
+                        along = -wp.dot(rij, wi)
+                        offset += w * along
+                        weight += w
+                        outward = wp.max(outward, along)
+        if wp.static(rows):
+            div_n = wp.tile_extract(wp.tile_sum(wp.tile(div_n)), 0)
+            div_x = wp.tile_extract(wp.tile_sum(wp.tile(div_x)), 0)
+            moment = wp.tile_extract(wp.tile_sum(wp.tile(moment, preserve_type=True)), 0)
+            grad_n = wp.tile_extract(wp.tile_sum(wp.tile(grad_n, preserve_type=True)), 0)
+            offset = wp.tile_extract(wp.tile_sum(wp.tile(offset)), 0)
+            weight = wp.tile_extract(wp.tile_sum(wp.tile(weight)), 0)
+            outward = wp.tile_extract(wp.tile_max(wp.tile(outward)), 0)
+        kappa = float(0.0)
+        have = False
+        if wide_ok and layer and div_x > 0.1:
+            # a feature smaller than the wide support (a sheet's rim): the layer estimate resolves it, 2h does not
+            if div_n / div_x * params.support > SMALL_RADIUS:
+                wide_ok = False
+        if wide_ok and weight > 0.0:
+            if params.dimension == 2:
+                moment[2, 2] = 1.0
+            if wp.abs(wp.determinant(moment)) > DET_MIN:
+                g = grad_n * wp.inverse(moment)
+                kappa = g[0, 0] + g[1, 1] + g[2, 2]
+                kappa = kappa / (1.0 - kappa * (offset / weight) / dim1)  # at x_i, not at the centroid
+                depth = 0.5 * params.spacing + outward
+                kappa = kappa / (1.0 + kappa * depth / dim1)  # at the surface
+                have = True
+        if not have and layer and div_x > 0.1:
+            kappa = dim1 * div_n / div_x
             have = True
-    if not have and layer and div_x > 0.1:
-        kappa = dim1 * div_n / div_x
-        have = True
-    if have:
-        surface_pressure[i] = sigma * kappa
+        if have and lane == 0:
+            surface_pressure[i] = sigma * kappa
+
+    return compute_surface_curvature
+
+
+# row kernel (a block of lanes per particle: the GPU's small scenes) and its thread twin
+compute_surface_curvature, compute_surface_curvature_plain = row_kernel_pair(
+    _surface_curvature, "compute_surface_curvature"
+)
