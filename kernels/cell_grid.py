@@ -133,6 +133,19 @@ def _cell_of(q: int, lo: wp.vec3i, nx: int, nxy: int, dims: wp.vec3i):
 
 
 @wp.func
+def _lane_cells(xi: wp.vec3, radius: float, cell_width_inv: float, dims: wp.vec3i, lo: wp.vec3i, lane: int, lanes: int):
+    """(nx, nx * ny, q0, q1) of a query box from ``lo``: its x and xy cell counts and the lane's contiguous run
+    [q0, q1) of its cells (all of them for one lane)."""
+    hi = query_stop(xi, radius, cell_width_inv, dims, lo)
+    nx = hi[0] - lo[0] + 1
+    nxy = nx * (hi[1] - lo[1] + 1)
+    cells = nxy * (hi[2] - lo[2] + 1)
+    run = (cells + lanes - 1) // lanes
+    q0 = wp.min(lane * run, cells)
+    return wp.vec4i(nx, nxy, q0, wp.min(q0 + run, cells))
+
+
+@wp.func
 def _count_cells(
     i: int,
     xi: wp.vec3,
@@ -185,13 +198,8 @@ def _count_neighbors_cells(rows: bool):
             lanes = int(1)
         xi = particle_x[i]
         lo = query_start(xi, radius, cell_width_inv)
-        hi = query_stop(xi, radius, cell_width_inv, dims, lo)
-        nx = hi[0] - lo[0] + 1
-        nxy = nx * (hi[1] - lo[1] + 1)
-        cells = nxy * (hi[2] - lo[2] + 1)
-        run = (cells + lanes - 1) // lanes
-        q0 = wp.min(lane * run, cells)
-        q1 = wp.min(q0 + run, cells)
+        box = _lane_cells(xi, radius, cell_width_inv, dims, lo, lane, lanes)
+        nx, nxy, q0, q1 = box[0], box[1], box[2], box[3]
         n = _count_cells(
             i, xi, radius * radius, q0, q1, lo, nx, nxy, dims, particle_x, cell_start, cell_count, cell_points
         )
@@ -233,13 +241,8 @@ def _fill_neighbors_cells(rows: bool):
         xi = particle_x[i]
         r2 = radius * radius
         lo = query_start(xi, radius, cell_width_inv)
-        hi = query_stop(xi, radius, cell_width_inv, dims, lo)
-        nx = hi[0] - lo[0] + 1
-        nxy = nx * (hi[1] - lo[1] + 1)
-        cells = nxy * (hi[2] - lo[2] + 1)
-        run = (cells + lanes - 1) // lanes
-        q0 = wp.min(lane * run, cells)
-        q1 = wp.min(q0 + run, cells)
+        box = _lane_cells(xi, radius, cell_width_inv, dims, lo, lane, lanes)
+        nx, nxy, q0, q1 = box[0], box[1], box[2], box[3]
         k = neighbor_start[i]
         last = int(0)
         if wp.static(rows):
