@@ -30,7 +30,7 @@ def test_every_kernel_is_timed_in_its_plan_stage():
     assert set(timed) <= stages | {HOST} and "other" not in timed
     assert {"neighbors", "geometry", "ppe_solve_cg", "surface_tension_laplace_pressure"} <= set(timed)
     calls = {k.name: k.calls_per_step for k in prof.kernels}
-    assert calls["compute_geometry_plain"] == 1.0 and calls["compute_normals"] == 1.0
+    assert calls["compute_geometry_plain"] == 1.0 and calls["compute_normals_plain"] == 1.0  # thread twins here
     assert calls["solve_cg_step"] >= 1.0  # CG iterates at least once a step
     assert 0.0 < prof.kernel_ms_per_step <= prof.wall_ms_per_step  # CPU kernels run inside the timed steps
     assert sum(timed.values()) == pytest.approx(prof.wall_ms_per_step)
