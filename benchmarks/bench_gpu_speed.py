@@ -121,21 +121,13 @@ def _timed(fn, device, min_time=1.0, min_reps=3, max_reps=200) -> tuple[float, i
     return (time.perf_counter() - t0) / reps, reps
 
 
-def _kernel_breakdown(step, device, steps=3) -> dict:
-    """ms per step of each kernel (and memcpy/memset) over ``steps`` eager steps (CUDA activity timing)."""
-    import warp as wp
+def _kernel_breakdown(sim, steps=3) -> dict:
+    """ms per step of each kernel (and memcpy/memset) over ``steps`` eager steps (dropsph_warp.profile: CUDA
+    activity timing on a GPU, each launch timed on the CPU), largest first."""
+    from dropsph_warp.profile import profile_steps
 
-    wp.timing_begin(cuda_filter=wp.TIMING_ALL)
-    for _ in range(steps):
-        step()
-    results = wp.timing_end()
-    from dropsph_warp.profile import cuda_kernel_name
-
-    out: dict[str, float] = {}
-    for r in results:
-        name = cuda_kernel_name(r.name)  # since session 20 without the "forward kernel " prefix
-        out[name] = out.get(name, 0.0) + r.elapsed / steps
-    return dict(sorted(out.items(), key=lambda kv: -kv[1]))
+    prof = profile_steps(sim, steps, warmup=0, graph=False)
+    return {k.name: k.ms_per_step for k in sorted(prof.kernels, key=lambda k: -k.ms_per_step)}
 
 
 def _used(device) -> int:
@@ -193,7 +185,7 @@ def role_new(sizes, device, folder: Path, dump: Path | None, term_savings: bool 
             sim.step()
 
         eager_s, eager_reps = _timed(eager, device, min_time=1.0, max_reps=50)
-        breakdown = _kernel_breakdown(eager, device)
+        breakdown = _kernel_breakdown(sim)
         auto_rows = solver.rows
         a, b = sim._state, sim._next
         chunk = max(1, min(20, int(0.05 / eager_s)))
