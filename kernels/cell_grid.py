@@ -248,7 +248,7 @@ def _fill_neighbors_cells(rows: bool):
         if wp.static(rows):
             mine = _count_cells(i, xi, r2, q0, q1, lo, nx, nxy, dims, particle_x, cell_start, cell_count, cell_points)
             k += wp.tile_extract(wp.tile_scan_exclusive(wp.tile(mine)), lane) * stride
-            last = neighbor_start[i] + (wp.tile_extract(wp.tile_sum(wp.tile(mine)), 0) - 1) * stride
+            last = neighbor_start[i] + (neighbor_count[i] - 1) * stride  # the row's length: count_neighbors_cells'
         for q in range(q0, q1):
             s = _cell_of(q, lo, nx, nxy, dims)
             first = cell_start[s]
