@@ -281,6 +281,14 @@ def _summary(spec: SceneSpec) -> str:
     return "\n".join(lines)
 
 
+def _require_device(device: str | None) -> None:
+    """Refuse ``--device cuda[:N]`` where Warp sees no CUDA device (InputError: exit status 2)."""
+    import warp as wp
+
+    if device and device.startswith("cuda") and not wp.is_cuda_available():
+        raise InputError(f"--device {device}: no CUDA device is available here (use --device cpu)")
+
+
 def _error(message: object) -> int:
     text = " ".join(str(message).splitlines()) or "unknown error"
     print(f"{PROG}: error: {text}", file=sys.stderr)
@@ -308,12 +316,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     except ModuleNotFoundError as exc:
         print(f"{PROG}: error: cannot load the simulator: {exc}", file=sys.stderr)
         return EXIT_RUNTIME
-    if args.device and args.device.startswith("cuda") and not wp.is_cuda_available():
-        print(
-            f"{PROG}: error: --device {args.device}: no CUDA device is available here (use --device cpu)",
-            file=sys.stderr,
-        )
-        return EXIT_INPUT
+    _require_device(args.device)
     from dropsph_warp.frame_graph import SimulationError
 
     try:
@@ -367,8 +370,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     import warp as wp
 
     wp.config.log_level = 30
-    if args.device and args.device.startswith("cuda") and not wp.is_cuda_available():
-        raise InputError(f"--device {args.device}: no CUDA device is available here (use --device cpu)")
+    _require_device(args.device)
     from dropsph_warp.frame_graph import SimulationError
     from dropsph_warp.profile import profile_steps
     from dropsph_warp.simulation import Simulation
@@ -473,10 +475,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     unknown = [c for c in args.cases or [] if c not in CASES]
     if unknown:
         raise InputError(f"--cases {' '.join(unknown)}: unknown case; allowed: {', '.join(CASES)}")
-    import warp as wp
 
-    if args.device.startswith("cuda") and not wp.is_cuda_available():
-        raise InputError(f"--device {args.device}: no CUDA device is available here (use --device cpu)")
+    _require_device(args.device)
     mode = "quick" if args.quick else "smoke" if args.smoke else "full"
     result = run_sweep(mode, args.device, args.cases, args.budget, args.out, args.tag, plots=not args.no_plots)
     return EXIT_OK if any(r.get("status") == "ok" for r in result["runs"]) else EXIT_RUNTIME
