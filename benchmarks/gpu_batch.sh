@@ -11,10 +11,12 @@
 #             needs the old engine as .gpu/base (git archive 65d03a9); sizes $SIZES
 #   drops     frontier sweep of the drop cases (issue 4): laplace and oscillation on the GPU
 #   frontier  the whole frontier sweep on the GPU
-#   frontier-rest  what session 20's H100 sweep (frontier_gpu-s20.json) lacks: CG 1e-3 in graph form and h/dx 2.5
-#             (the impact scenes' own) on every case, and the Laplace and sessile variants its budget skipped; then merged with it as frontier_${TAG}-merged
-#   frontier-fine  the impact case at R/dx 24 and 32 (both schemes, host-driven and graph: does a level reach the
-#             beta band?), merged likewise
+#   frontier-tol   CG 1e-3 against CG 1e-4, both in graph form, on every case in one call (one card: session
+#             21's 1e-3 graph runs ran on an H200 beside session 20's H100 bases, so their speed-up is unmeasured);
+#             merged with the sweep so far as frontier_${TAG}-merged
+#   frontier-fine  the impact case at R/dx 32, ISPH and WCSPH in graph form, with the run-health fields
+#             (max speed / U, smallest frame-mean dt, pieces at the maximum): session 21's ISPH run there took 12244
+#             steps (24x R/dx 24's) and 429 s; merged likewise
 #   impact    3D impact beta_max (issue 3) at We 30 / 100 / 200, ghost-filled free surface, Morris walls, theta = 90
 #             deg by wall images, R/dx in $IMP_RES (default "24 32"); each run's row is written as it ends
 #   wetting3d 3D sessile table (issue 3, within 3 deg on a GPU) at R0/dx in $WET_RES (default 12), with the
@@ -28,7 +30,9 @@
 #   base      (run here, before the device calls) write .gpu/base = git archive 65d03a9, the engine before the
 #             speed work that `speed` compares against; carry .gpu to the device
 # Each part runs under `timeout` ($PART_T seconds, default 280) so that what it finished is kept;
-# results (JSON, markdown, PNG, a log per part) are copied to $OUT (default benchmarks/results).
+# results (JSON, markdown, PNG, a log per part) are copied to $OUT (default benchmarks/results), and with $PACK set
+# packed there into one gpu_${TAG}.tgz instead (a device call returns only a handful of files: session 21 lost
+# five to that limit).
 # Warp must import: on the lent machine run the two receive.sh calls of stage-warp.sh first and
 # export PYTHONPATH=$PWD:/root/stage/site (this checkout, run from source) before this script.
 set -uo pipefail
@@ -42,11 +46,11 @@ from_source() {
     done
   done
 }
-# session 20's H100 sweep and whatever frontier-rest / frontier-fine have written, as frontier_${tag}-merged
+# the sweep so far (session 20's H100 sweep with session 21's H200 parts) and whatever frontier-tol /
+# frontier-fine have written, as frontier_${tag}-merged (the analysis compares times within one card only)
 merge_frontier() {
-  local parts=(benchmarks/results/frontier_gpu-s20.json)
-  for f in "benchmarks/results/frontier_${tag}-cg1e-3-graph.json" "benchmarks/results/frontier_${tag}-rest.json" \
-    "benchmarks/results/frontier_${tag}-fine.json"; do
+  local parts=(benchmarks/results/frontier_gpu-s21-merged.json)
+  for f in "benchmarks/results/frontier_${tag}-tol.json" "benchmarks/results/frontier_${tag}-fine.json"; do
     [ ! -f "$f" ] || parts+=("$f")
   done
   python3 -m benchmarks.frontier --merge "${parts[@]}" --tag "${tag}-merged"
@@ -96,19 +100,15 @@ for part in "$@"; do
       from_source
       timeout "$part_t" python3 -m benchmarks.frontier --device cuda --budget $((part_t - 40)) \
         --tag "${tag}-full" >>"$log" 2>&1 ;;
-    frontier-rest)
+    frontier-tol)
       from_source
-      timeout $((part_t / 3)) python3 -m benchmarks.frontier --device cuda --configs isph-cg-1e-3-graph isph-h2.5 wcsph-h2.5 \
-        --budget $((part_t / 3 - 20)) --tag "${tag}-cg1e-3-graph" >>"$log" 2>&1
-      timeout $((part_t * 2 / 3)) python3 -m benchmarks.frontier --device cuda --cases laplace sessile \
-        --configs isph-jacobi-1e-4 isph-cfl0.1 isph-cfl0.5 wcsph-h2 wcsph-cfl0.1 --budget $((part_t * 2 / 3 - 20)) \
-        --tag "${tag}-rest" >>"$log" 2>&1
+      timeout "$part_t" python3 -m benchmarks.frontier --device cuda --configs isph-cg-1e-4-graph isph-cg-1e-3-graph \
+        --budget $((part_t - 20)) --tag "${tag}-tol" >>"$log" 2>&1
       merge_frontier >>"$log" 2>&1 ;;
     frontier-fine)
       from_source
-      timeout "$part_t" python3 -m benchmarks.frontier --device cuda --cases impact --levels 24 32 \
-        --configs isph-cg-1e-4 wcsph isph-cg-1e-4-graph wcsph-graph --budget $((part_t - 20)) \
-        --tag "${tag}-fine" >>"$log" 2>&1
+      timeout "$part_t" python3 -m benchmarks.frontier --device cuda --cases impact --levels 32 \
+        --configs isph-cg-1e-4-graph wcsph-graph --budget $((part_t - 20)) --tag "${tag}-fine" >>"$log" 2>&1
       merge_frontier >>"$log" 2>&1 ;;
     profile)
       from_source
@@ -128,6 +128,12 @@ for part in "$@"; do
   tail -25 "$log"
 done
 if [ "$out" != benchmarks/results ]; then
-  find benchmarks/results -newer "$stamp" -type f -exec cp {} "$out"/ \;
+  if [ -n "${PACK:-}" ]; then
+    find benchmarks/results -newer "$stamp" -type f -print0 | tar czf "$out/gpu_${tag}.tgz" --null -T - \
+      --exclude "gpu_${tag}.tgz" "$out"/gpu_batch_*.log
+    find "$out" -maxdepth 1 -type f ! -name "gpu_${tag}.tgz" -delete
+  else
+    find benchmarks/results -newer "$stamp" -type f -exec cp {} "$out"/ \;
+  fi
 fi
 rm -f "$stamp"

@@ -33,6 +33,10 @@ def test_smoke_sweep_gives_every_case_a_finite_error(tmp_path):
         assert math.isfinite(r["error"]) and r["error"] >= 0, r
         assert r["steps"] > 0 and r["particles"] > 0 and r["time_s"] > 0
         assert r["card"] and r["device"] == "cpu"
+    (impact,) = [r for r in runs if r["case"] == "impact" and r["scheme"] == "isph"]
+    assert 0.0 < impact["smallest_frame_mean_dt_s"] <= impact["simulated_s"] / impact["steps"] * 1.000001
+    assert impact["max_speed_over_U"] >= 0.5 and impact["pieces_at_max"] >= 1  # it falls at U before it spreads
+    assert 0.0 < impact["body_fraction_at_max"] <= 1.0
     saved = json.loads((tmp_path / "frontier_smoke.json").read_text())
     assert len(saved["runs"]) == len(runs) and set(saved["analysis"]) == {r["case"] for r in runs}
     assert (tmp_path / "frontier_smoke.md").read_text().startswith("# Speed-accuracy frontier")
@@ -82,6 +86,52 @@ def test_merge_keeps_a_measurement_that_a_later_part_skipped(tmp_path):
     runs = merge_results([first, third], tmp_path, "ac", plots=False, log=lambda *_: None)["runs"]
     assert [r["error"] for r in runs] == [0.02]  # a later measurement wins
     assert (tmp_path / "frontier_ab.md").exists()
+
+
+def test_merged_parts_from_two_cards_compare_times_on_one_card_only(tmp_path):
+    def run(config, level, card, time_s, error):
+        cfg = next(c for c in (BASE, GRAPH, WCSPH_GRAPH) if c.name == config)
+        return {
+            **cfg.to_dict(),
+            "case": "hydrostatic",
+            "dim": 2,
+            "level": level,
+            "card": card,
+            "status": "ok",
+            "time_s": time_s,
+            "wall_s": time_s,
+            "steps": 10,
+            "error": error,
+            "particles": 100,
+        }
+
+    # the slow card holds the bases; a fast card ran one ISPH run that would look 10x faster than WCSPH
+    slow = [
+        run(BASE.name, 20, "slow", 2.0, 0.012),
+        run(GRAPH.name, 20, "slow", 1.0, 0.012),
+        run(WCSPH_GRAPH.name, 20, "slow", 3.0, 0.02),
+        run(WCSPH_GRAPH.name, 40, "slow", 6.0, 0.01),
+    ]
+    fast = [run(BASE.name, 40, "fast", 0.3, 0.006)]
+    paths = []
+    for name, runs in (("slow", slow), ("fast", fast)):
+        path = tmp_path / f"{name}.json"
+        path.write_text(
+            json.dumps({"mode": "full", "device": "cuda:0", "card": name, "warp": "", "commit": "", "runs": runs})
+        )
+        paths.append(path)
+    result = merge_results(paths, tmp_path, "cards", plots=False, log=lambda *_: None)
+    a = result["analysis"]["hydrostatic"]
+    assert a["card"] == "slow" and result["card"] == "slow + fast"
+    assert a["fastest_meeting_goal"]["card"] == "slow" and a["fastest_meeting_goal"]["time_s"] == 1.0
+    ratios = {(x["config"], x["level"]): x["ratio"] for x in a["wcsph_over_isph_time_at_equal_error"]}
+    assert ratios[(GRAPH.name, 20)] == pytest.approx(3.0 * 2 ** (math.log(0.02 / 0.012) / math.log(2.0)) / 1.0)
+    other = a["other_cards"]["fast"]
+    assert other["fastest_meeting_goal"]["time_s"] == 0.3
+    assert other["wcsph_over_isph_time_at_equal_error"] == []  # no WCSPH on the fast card: no ratio across cards
+    assert a["order_isph"] is not None  # orders over both cards (an error does not depend on the card)
+    md = (tmp_path / "frontier_cards.md").read_text()
+    assert "| hydrostatic | fast |" in md and "| hydrostatic | slow |" in md
 
 
 def test_full_plan_sweeps_every_factor():

@@ -12,7 +12,18 @@ SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "gpu_batch.sh"
 def test_script_parses_and_documents_its_parts():
     subprocess.run(["bash", "-n", str(SCRIPT)], check=True)
     text = SCRIPT.read_text()
-    for part in ("st3d", "speed", "drops", "frontier", "impact", "wetting3d", "base"):
+    for part in (
+        "st3d",
+        "speed",
+        "drops",
+        "frontier",
+        "frontier-tol",
+        "frontier-fine",
+        "impact",
+        "wetting3d",
+        "base",
+        "profile",
+    ):
         assert f"#   {part}" in text and f"    {part})" in text
 
 
@@ -28,3 +39,15 @@ def test_unknown_part_is_reported_in_its_log(tmp_path):
     assert proc.returncode == 0
     log = out / "gpu_batch_t_no_such_part.log"
     assert "unknown part no_such_part" in log.read_text()
+
+
+def test_pack_leaves_one_archive_with_every_log(tmp_path):
+    import tarfile
+
+    out = tmp_path / "out"
+    env = {"PATH": "/usr/bin:/bin", "OUT": str(out), "TAG": "t", "PACK": "1"}
+    subprocess.run(["bash", str(SCRIPT), "no_such_part", "nor_this"], env=env, capture_output=True, timeout=60)
+    assert sorted(p.name for p in out.iterdir()) == ["gpu_t.tgz"]  # a device call returns only a few files
+    with tarfile.open(out / "gpu_t.tgz") as tar:
+        names = {Path(n).name for n in tar.getnames()}
+    assert {"gpu_batch_t_no_such_part.log", "gpu_batch_t_nor_this.log"} <= names

@@ -294,14 +294,21 @@ def impact(config: Config, level: float, device: str, dim: int = 3) -> dict:
     t_unit = IMPACT_D0 / prm["U"]
     timer = Timer(device)
     best, t_best = 0.0, 0.0
+    # the run's health beside beta: the fastest particle, the smallest mean step of a frame (a time step that
+    # collapses), and how many pieces the drop is in when the spread peaks
+    fastest, smallest_dt, pieces_at_best, body_at_best = 0.0, math.inf, 0, 0
     while sim.time < 2.5 * t_unit:
+        t0, steps0 = sim.time, sim.steps
         timer.advance(sim, 0.05 * t_unit)
+        smallest_dt = min(smallest_dt, (sim.time - t0) / max(sim.steps - steps0, 1))
+        fastest = max(fastest, float(np.max(np.linalg.norm(sim.velocities(), axis=1), initial=0.0)))
         x = sim.positions()
         labels, sizes = connected_components(x, 1.5 * dx)  # the drop, not the particles a thin sheet sheds
-        x = x[labels == int(np.argmax(sizes))]
-        d = spread_diameter(x, (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), dx, band=2.0, dimension=3)
+        body = labels == int(np.argmax(sizes))
+        d = spread_diameter(x[body], (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), dx, band=2.0, dimension=3)
         if d > best:
             best, t_best = d, sim.time
+            pieces_at_best, body_at_best = len(sizes), int(np.max(sizes))
         elif best > 0 and sim.time > t_best + 0.5 * t_unit:
             break
     beta = best / IMPACT_D0
@@ -314,6 +321,10 @@ def impact(config: Config, level: float, device: str, dim: int = 3) -> dict:
         reference=f"band [{band['min']:.3f}, {band['max']:.3f}]",
         in_band=bool(band["min"] <= beta <= band["max"]),
         t_max_over_D0_U=t_best / t_unit,
+        max_speed_over_U=fastest / prm["U"],
+        smallest_frame_mean_dt_s=smallest_dt,
+        pieces_at_max=pieces_at_best,
+        body_fraction_at_max=body_at_best / max(sim.fluid_count, 1),
     )
 
 

@@ -201,73 +201,101 @@ def wcsph_time_at_error(rows: list[dict], case: str, error: float, config: str =
 
 
 def analyse(rows: list[dict]) -> dict:
-    """Per case: Pareto front, convergence orders, fastest run meeting the goal, ISPH/WCSPH time ratios."""
+    """Per case: Pareto front, convergence orders, fastest run meeting the goal, ISPH/WCSPH time ratios.
+
+    Times are compared only between runs on the same card: a sweep merged from parts run on different cards
+    (an H100 and an H200) is analysed on each card's runs alone; the case's entry is its primary card's (the one
+    with the most runs), the others are under ``other_cards``."""
     out = {}
     for case in CASES:
         mine = [r for r in rows if r["case"] == case and r.get("status") == "ok"]
         if not mine:
             continue
-        dim = mine[0]["dim"]
-        front = pareto_front([(r["time_s"], r["error"]) for r in mine])
-        meeting = [r for r in mine if meets_goal(case, dim, r)]
-        best = min(meeting, key=lambda r: r["time_s"]) if meeting else None
-        isph_meeting = [r for r in meeting if r["scheme"] == "isph"]
-        wcsph_meeting = [r for r in meeting if r["scheme"] == "wcsph"]
-        ratios = []
+        runs_on = {}
         for r in mine:
-            if r["scheme"] != "isph" or r["error"] <= 0:
-                continue
-            wcsph = WCSPH_OF[bool(r.get("frame_graph"))].name
-            tw = wcsph_time_at_error(rows, case, r["error"], wcsph)
-            if tw is not None:
-                ratios.append(
+            runs_on.setdefault(r.get("card"), []).append(r)
+        cards = sorted(runs_on, key=lambda c: -len(runs_on[c]))
+        per_card = {card: _analyse_case(case, runs_on[card], mine) for card in cards}
+        out[case] = {**per_card[cards[0]], "card": cards[0]}
+        if len(cards) > 1:
+            out[case]["other_cards"] = {card: per_card[card] for card in cards[1:]}
+    return out
+
+
+def _analyse_case(case: str, mine: list[dict], every_card: list[dict]) -> dict:
+    """The analysis of one case over runs of one card (status ok); convergence orders over ``every_card`` (an
+    error does not depend on the card)."""
+    dim = mine[0]["dim"]
+    front = pareto_front([(r["time_s"], r["error"]) for r in mine])
+    meeting = [r for r in mine if meets_goal(case, dim, r)]
+    best = min(meeting, key=lambda r: r["time_s"]) if meeting else None
+    isph_meeting = [r for r in meeting if r["scheme"] == "isph"]
+    wcsph_meeting = [r for r in meeting if r["scheme"] == "wcsph"]
+    ratios = []
+    for r in mine:
+        if r["scheme"] != "isph" or r["error"] <= 0:
+            continue
+        wcsph = WCSPH_OF[bool(r.get("frame_graph"))].name
+        tw = wcsph_time_at_error(mine, case, r["error"], wcsph)
+        if tw is not None:
+            ratios.append(
+                {
+                    "config": r["config"],
+                    "wcsph_config": wcsph,
+                    "level": r["level"],
+                    "error": r["error"],
+                    "ratio": tw / r["time_s"],
+                }
+            )
+    same_level = []
+    for r in mine:
+        if r["config"] in (BASE.name, GRAPH.name):
+            wcsph = WCSPH_OF[r["config"] == GRAPH.name].name
+            w = [x for x in mine if x["config"] == wcsph and x["level"] == r["level"]]
+            if w:
+                same_level.append(
                     {
                         "config": r["config"],
                         "wcsph_config": wcsph,
                         "level": r["level"],
-                        "error": r["error"],
-                        "ratio": tw / r["time_s"],
+                        "isph_error": r["error"],
+                        "wcsph_error": w[0]["error"],
+                        "wcsph_over_isph_time": w[0]["time_s"] / r["time_s"],
+                        "wcsph_over_isph_steps": w[0]["steps"] / max(r["steps"], 1),
                     }
                 )
-        same_level = []
-        for r in mine:
-            if r["config"] in (BASE.name, GRAPH.name):
-                wcsph = WCSPH_OF[r["config"] == GRAPH.name].name
-                w = [x for x in mine if x["config"] == wcsph and x["level"] == r["level"]]
-                if w:
-                    same_level.append(
-                        {
-                            "config": r["config"],
-                            "wcsph_config": wcsph,
-                            "level": r["level"],
-                            "isph_error": r["error"],
-                            "wcsph_error": w[0]["error"],
-                            "wcsph_over_isph_time": w[0]["time_s"] / r["time_s"],
-                            "wcsph_over_isph_steps": w[0]["steps"] / max(r["steps"], 1),
-                        }
-                    )
-        fastest_isph = min(isph_meeting, key=lambda r: r["time_s"]) if isph_meeting else None
-        fastest_wcsph = min(wcsph_meeting, key=lambda r: r["time_s"]) if wcsph_meeting else None
-        out[case] = {
-            "dim": dim,
-            "goal": "beta_max inside the correlation band" if case == "impact" else goal(case, dim),
-            "pareto": [_label(mine[i]) for i in front],
-            "order_isph": convergence_order(rows, case, BASE.name),
-            "order_wcsph": convergence_order(rows, case, WCSPH.name),
-            "fastest_meeting_goal": _label(best) if best else None,
-            "fastest_isph_meeting_goal": _label(fastest_isph) if fastest_isph else None,
-            "fastest_wcsph_meeting_goal": _label(fastest_wcsph) if fastest_wcsph else None,
-            "wcsph_over_isph_time_meeting_goal": (
-                fastest_wcsph["time_s"] / fastest_isph["time_s"] if fastest_isph and fastest_wcsph else None
-            ),
-            "wcsph_over_isph_time_at_equal_error": ratios,
-            "same_level": same_level,
-        }
-    return out
+    fastest_isph = min(isph_meeting, key=lambda r: r["time_s"]) if isph_meeting else None
+    fastest_wcsph = min(wcsph_meeting, key=lambda r: r["time_s"]) if wcsph_meeting else None
+    return {
+        "dim": dim,
+        "goal": "beta_max inside the correlation band" if case == "impact" else goal(case, dim),
+        "pareto": [_label(mine[i]) for i in front],
+        "order_isph": convergence_order(every_card, case, BASE.name),
+        "order_wcsph": convergence_order(every_card, case, WCSPH.name),
+        "fastest_meeting_goal": _label(best) if best else None,
+        "fastest_isph_meeting_goal": _label(fastest_isph) if fastest_isph else None,
+        "fastest_wcsph_meeting_goal": _label(fastest_wcsph) if fastest_wcsph else None,
+        "wcsph_over_isph_time_meeting_goal": (
+            fastest_wcsph["time_s"] / fastest_isph["time_s"] if fastest_isph and fastest_wcsph else None
+        ),
+        "wcsph_over_isph_time_at_equal_error": ratios,
+        "same_level": same_level,
+    }
 
 
 def _label(r: dict) -> dict:
-    keys = ("config", "level", "error", "time_s", "wall_s", "steps", "particles", "ppe_iterations_mean", "measured")
+    keys = (
+        "config",
+        "level",
+        "error",
+        "time_s",
+        "wall_s",
+        "steps",
+        "particles",
+        "ppe_iterations_mean",
+        "measured",
+        "card",
+    )
     return {k: r.get(k) for k in keys}
 
 
@@ -290,39 +318,42 @@ COLUMNS = [
 
 def summary_markdown(result: dict) -> str:
     rows = result["runs"]
+    several_cards = len({r.get("card") for r in rows if r.get("card")}) > 1
     lines = [
         f"# Speed-accuracy frontier ({result['mode']}, {result['card']}, commit {result['commit']})",
         "",
-        markdown_table([{**r, "goal_met": r.get("goal_met", "")} for r in rows], COLUMNS),
+        markdown_table([{**r, "goal_met": r.get("goal_met", "")} for r in rows], COLUMNS + ["card"] * several_cards),
         "",
-        "| case | goal | fastest meeting the goal | order ISPH | order WCSPH | WCSPH/ISPH time (both at goal) "
+        "| case | card | goal | fastest meeting the goal | order ISPH | order WCSPH | WCSPH/ISPH time (both at goal) "
         "| WCSPH/ISPH time at equal error | WCSPH/ISPH time, same level |",
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
 
     def g(v, f="{:.3g}"):
         return "n/a" if v is None else f.format(v)
 
-    for case, a in result["analysis"].items():
-        best = a["fastest_meeting_goal"]
-        best_s = (
-            f"{best['config']} @ {best['level']:g} ({best['time_s']:.3g} s, err {best['error']:.3g})"
-            if best
-            else "none"
-        )
-        eq = a["wcsph_over_isph_time_at_equal_error"]
-        eq_s = ", ".join(f"{x['config']}@{x['level']:g}: {x['ratio']:.2g}" for x in eq) or "no overlap"
-        sl = (
-            ", ".join(
-                f"{x['level']:g}{' graph' if x.get('config') == GRAPH.name else ''}: {x['wcsph_over_isph_time']:.2g}"
-                for x in a["same_level"]
+    for case, primary in result["analysis"].items():
+        for card, a in [(primary.get("card"), primary), *primary.get("other_cards", {}).items()]:
+            best = a["fastest_meeting_goal"]
+            best_s = (
+                f"{best['config']} @ {best['level']:g} ({best['time_s']:.3g} s, err {best['error']:.3g})"
+                if best
+                else "none"
             )
-            or "n/a"
-        )
-        lines.append(
-            f"| {case} | {a['goal']} | {best_s} | {g(a['order_isph'])} | {g(a['order_wcsph'])} | "
-            f"{g(a['wcsph_over_isph_time_meeting_goal'])} | {eq_s} | {sl} |"
-        )
+            eq = a["wcsph_over_isph_time_at_equal_error"]
+            eq_s = ", ".join(f"{x['config']}@{x['level']:g}: {x['ratio']:.2g}" for x in eq) or "no overlap"
+            sl = (
+                ", ".join(
+                    f"{x['level']:g}{' graph' if x.get('config') == GRAPH.name else ''}: "
+                    f"{x['wcsph_over_isph_time']:.2g}"
+                    for x in a["same_level"]
+                )
+                or "n/a"
+            )
+            lines.append(
+                f"| {case} | {card} | {a['goal']} | {best_s} | {g(a['order_isph'])} | {g(a['order_wcsph'])} | "
+                f"{g(a['wcsph_over_isph_time_meeting_goal'])} | {eq_s} | {sl} |"
+            )
     return "\n".join(lines)
 
 
@@ -342,11 +373,26 @@ def plot_cases(result: dict, out_dir: Path, tag: str) -> list[Path]:
     for case, a in result["analysis"].items():
         mine = [r for r in rows if r["case"] == case]
         fig, ax = plt.subplots(figsize=(6.4, 4.6))
-        for cfg in sorted({r["config"] for r in mine}):
-            pts = sorted((r["time_s"], max(r["error"], 1e-6), r["level"]) for r in mine if r["config"] == cfg)
+        # a merged sweep's other cards: their own series, hollow markers (times compare within a card only)
+        series = sorted({(r.get("card") != a.get("card"), r.get("card"), r["config"]) for r in mine})
+        for other, card, cfg in series:
+            pts = sorted(
+                (r["time_s"], max(r["error"], 1e-6), r["level"])
+                for r in mine
+                if r["config"] == cfg and r.get("card") == card
+            )
             style = "s--" if cfg.startswith("wcsph") else "o-"
-            ax.plot([p[0] for p in pts], [p[1] for p in pts], style, label=cfg, ms=5, lw=0.8)
-            if cfg in (BASE.name, WCSPH.name):
+            label = f"{cfg} ({card})" if other else cfg
+            ax.plot(
+                [p[0] for p in pts],
+                [p[1] for p in pts],
+                style,
+                label=label,
+                ms=5,
+                lw=0.8,
+                mfc="none" if other else None,
+            )
+            if cfg in (BASE.name, WCSPH.name) and not other:
                 for t, e, lv in pts:
                     ax.annotate(f"{lv:g}", (t, e), textcoords="offset points", xytext=(4, 3), fontsize=7)
         front = sorted((p["time_s"], max(p["error"], 1e-6)) for p in a["pareto"])
@@ -359,7 +405,7 @@ def plot_cases(result: dict, out_dir: Path, tag: str) -> list[Path]:
         ax.set_yscale("log")
         ax.set_xlabel("time [s] (" + ("wall" if result["device"].startswith("cuda") else "process CPU") + ")")
         ax.set_ylabel("error" + (" [deg]" if case == "sessile" else " [-]"))
-        ax.set_title(f"{case} ({a['dim']}D) - {result['card']}", fontsize=9)
+        ax.set_title(f"{case} ({a['dim']}D) - {a.get('card') or result['card']}; Pareto front on it", fontsize=9)
         ax.legend(fontsize=7)
         fig.tight_layout()
         path = out_dir / f"frontier_{tag}_{case}.png"
@@ -493,7 +539,10 @@ def merge_results(paths: list[Path], out_dir: Path, tag: str, plots: bool = True
     order = {c: i for i, c in enumerate(CASES)}
     rows = sorted(merged.values(), key=lambda r: (order[r["case"]], r["config"] != BASE.name, r["config"], r["level"]))
     result = {k: v for k, v in meta.items() if k not in ("runs", "analysis")}
+    cards = sorted({r["card"] for r in rows if r.get("card")}, key=lambda c: -sum(r.get("card") == c for r in rows))
     result.update(runs=rows, merged_from=[str(p) for p in paths], analysis=analyse(rows))
+    if cards:
+        result["card"] = " + ".join(cards)
     out_dir = Path(out_dir)
     write_json(out_dir / f"frontier_{tag}.json", _finite(result))
     from dropsph_warp.io.atomic import atomic_open
