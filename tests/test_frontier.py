@@ -37,6 +37,7 @@ def test_smoke_sweep_gives_every_case_a_finite_error(tmp_path):
     assert 0.0 < impact["smallest_frame_mean_dt_s"] <= impact["simulated_s"] / impact["steps"] * 1.000001
     assert impact["max_speed_over_U"] >= 0.5 and impact["pieces_at_max"] >= 1  # it falls at U before it spreads
     assert 0.0 < impact["body_fraction_at_max"] <= 1.0
+    assert impact["fastest_particle"]["height_over_dx"] > 0.0 and 0.0 < impact["t_of_smallest_dt_over_D0_U"] <= 2.5
     saved = json.loads((tmp_path / "frontier_smoke.json").read_text())
     assert len(saved["runs"]) == len(runs) and set(saved["analysis"]) == {r["case"] for r in runs}
     assert (tmp_path / "frontier_smoke.md").read_text().startswith("# Speed-accuracy frontier")

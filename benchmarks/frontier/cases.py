@@ -297,12 +297,25 @@ def impact(config: Config, level: float, device: str, dim: int = 3) -> dict:
     # the run's health beside beta: the fastest particle, the smallest mean step of a frame (a time step that
     # collapses), and how many pieces the drop is in when the spread peaks
     fastest, smallest_dt, pieces_at_best, body_at_best = 0.0, math.inf, 0, 0
+    t_smallest_dt, fastest_where = 0.0, {}
     while sim.time < 2.5 * t_unit:
         t0, steps0 = sim.time, sim.steps
         timer.advance(sim, 0.05 * t_unit)
-        smallest_dt = min(smallest_dt, (sim.time - t0) / max(sim.steps - steps0, 1))
-        fastest = max(fastest, float(np.max(np.linalg.norm(sim.velocities(), axis=1), initial=0.0)))
+        frame_dt = (sim.time - t0) / max(sim.steps - steps0, 1)
+        if frame_dt < smallest_dt:
+            smallest_dt, t_smallest_dt = frame_dt, sim.time
         x = sim.positions()
+        speed = np.linalg.norm(sim.velocities(), axis=1)
+        k = int(np.argmax(speed)) if len(speed) else 0
+        if len(speed) and speed[k] > fastest:
+            # where the fastest particle is: on the plate's wall band, in the rim, or shed
+            fastest = float(speed[k])
+            fastest_where = {
+                "t_over_D0_U": sim.time / t_unit,
+                "height_over_dx": float(x[k, 1] / dx),
+                "radius_over_dx": float(math.hypot(x[k, 0], x[k, 2]) / dx),
+                "free_surface": bool(sim.free_surface()[k]),
+            }
         labels, sizes = connected_components(x, 1.5 * dx)  # the drop, not the particles a thin sheet sheds
         body = labels == int(np.argmax(sizes))
         d = spread_diameter(x[body], (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), dx, band=2.0, dimension=3)
@@ -323,6 +336,8 @@ def impact(config: Config, level: float, device: str, dim: int = 3) -> dict:
         t_max_over_D0_U=t_best / t_unit,
         max_speed_over_U=fastest / prm["U"],
         smallest_frame_mean_dt_s=smallest_dt,
+        t_of_smallest_dt_over_D0_U=t_smallest_dt / t_unit,
+        fastest_particle=fastest_where,
         pieces_at_max=pieces_at_best,
         body_fraction_at_max=body_at_best / max(sim.fluid_count, 1),
     )
