@@ -515,24 +515,41 @@ def role_cpu(engine: str, frames: int) -> list[dict]:
     """Steps/s of the default scene on the CPU device (first frame excluded: compilation).
 
     Each engine runs its own default scene (the scenes/ beside the package it imports): the engine before the speed
-    work does not know keys the scene has since gained (``numerics.frame_graph``)."""
+    work does not know keys the scene has since gained (``numerics.frame_graph``). Since session 21 the default
+    scene has h/dx 3 (the frontier's) where the old engine's has 2.5, so this engine also runs it at 2.5
+    (``cpu_new_h2.5``): the like-for-like before/after ratio."""
     import warp as wp
 
     import dropsph_warp
     from dropsph_warp import Simulation
 
     engine_root = Path(dropsph_warp.__file__).resolve().parents[1]
-    sim = Simulation.from_scene(engine_root / "scenes" / "droplet_on_plate.toml", device="cpu")
-    sim.advance_frame()
-    steps0 = sim.steps
-    t0 = time.perf_counter()
-    for _ in range(frames):
-        sim.advance_frame()
-    wall = time.perf_counter() - t0
-    wp.synchronize()
-    steps = sim.steps - steps0
+    scene = engine_root / "scenes" / "droplet_on_plate.toml"
+    forms = {f"cpu_{engine}": {}}
+    if engine == "new":
+        forms["cpu_new_h2.5"] = {"overrides": ["numerics.support_ratio=2.5"]}
     rows: list = []
-    _emit(rows, {"engine": f"cpu_{engine}", "fluid": sim.fluid_count, "steps": steps, "steps_per_s": steps / wall})
+    for name, kwargs in forms.items():
+        sim = Simulation.from_scene(scene, device="cpu", **kwargs)
+        sim.advance_frame()
+        steps0 = sim.steps
+        t0 = time.perf_counter()
+        for _ in range(frames):
+            sim.advance_frame()
+        wall = time.perf_counter() - t0
+        wp.synchronize()
+        steps = sim.steps - steps0
+        h_over_dx = sim.spec.numerics.support_ratio
+        _emit(
+            rows,
+            {
+                "engine": name,
+                "fluid": sim.fluid_count,
+                "steps": steps,
+                "steps_per_s": steps / wall,
+                "support_ratio": h_over_dx,
+            },
+        )
     return rows
 
 

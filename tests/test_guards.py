@@ -75,7 +75,13 @@ def _guarded(*overrides, retries=2, graph=False):
     return dw.Simulation.from_scene(
         SCENES / "droplet_on_plate.toml",
         device="cpu",
-        overrides=["numerics.particle_spacing=5e-4", f"numerics.step_retries={retries}", *overrides],
+        # h/dx 2.5 (the scene's until session 21): the PPE-iteration and displacement limits below are set for it
+        overrides=[
+            "numerics.particle_spacing=5e-4",
+            "numerics.support_ratio=2.5",
+            f"numerics.step_retries={retries}",
+            *overrides,
+        ],
         graph=graph,
     )
 

@@ -12,7 +12,8 @@ import dropsph_warp as dw
 from dropsph_warp import resources
 from dropsph_warp.errors import InputError
 
-SMALL = ["numerics.particle_spacing=5e-4"]
+# h/dx 2.5 (the scene's until session 21): the refusal's sizes below are counted for it
+SMALL = ["numerics.particle_spacing=5e-4", "numerics.support_ratio=2.5"]
 
 
 def _array_bytes(sim) -> int:

@@ -19,7 +19,8 @@ from dropsph_warp.neighbors import NeighborList, brute_force_neighbors
 
 DATA = Path(__file__).parent / "data"
 # no step guard: these compare the bare step (the guard in a graph: tests/test_guards.py)
-SMALL = ["numerics.particle_spacing=5e-4", "output.fps=4000.0", "numerics.step_retries=0"]
+# h/dx 2.5: the scene's when the old engine's reference positions (tests/data) were recorded
+SMALL = ["numerics.particle_spacing=5e-4", "numerics.support_ratio=2.5", "output.fps=4000.0", "numerics.step_retries=0"]
 JACOBI = ['numerics.pressure_solver="jacobi"', "numerics.pressure_max_iterations=20"]
 SCENES = {
     "plain": [],
@@ -199,7 +200,8 @@ def test_same_steps_as_engine_before_speed_work(solver):
     paths reproduced ``engine_f316f07_steps.npz``, in the history before this change, bit for bit)."""
     ref = np.load(DATA / "engine_floor_cap_steps.npz")
     extra = [] if solver == "cg" else ['numerics.pressure_solver="jacobi"', "numerics.pressure_max_iterations=30"]
-    spec = load_scene("droplet_on_plate.toml", "numerics.particle_spacing=5e-4", *extra)
+    # h/dx 2.5: the default scene's when the reference was recorded (3.0 since session 21)
+    spec = load_scene("droplet_on_plate.toml", "numerics.particle_spacing=5e-4", "numerics.support_ratio=2.5", *extra)
     sim = Simulation(spec, "cpu")
     dts = [sim.step().dt for _ in range(6)]
     dx = spec.numerics.particle_spacing
