@@ -183,7 +183,9 @@ def _wide_normals_cells(rows: bool):
     ):
         # the CellGrid form (a CUDA frame loop), the same sum in the same order as compute_wide_normals (the query's
         # cells x fastest, then y, then z); row form: the lanes take every block_dim-th candidate, as the HashGrid
-        # form's lanes do, so a frame loop's partial sums are the host-driven step's, bit for bit, on a GPU too
+        # form's lanes do, so a frame loop's partial sums are the host-driven step's, bit for bit, on a GPU too.
+        # Unlike a HashGrid query, a cell's points lie in one run of cell_points, so a lane jumps straight to its
+        # own candidates (the k-th of the query is lane k % block_dim's) instead of walking all ~3400 in 3D
         if wp.static(rows):
             i, lane = row_wp.tid()
             stride = wp.block_dim()
@@ -205,12 +207,15 @@ def _wide_normals_cells(rows: bool):
                 for cx in range(lo[0], hi[0] + 1):
                     s = cell_slot(cx, cy, cz, dims)
                     first = cell_start[s]
-                    for m in range(first, first + cell_count[s]):
-                        if wp.static(rows):
-                            if k % stride == lane:
-                                grad_c += wide_gradient_term(i, cell_points[m], xi, particle_x, params, wide, wide_norm)
-                            k += 1
-                        else:
+                    count = cell_count[s]
+                    if wp.static(rows):
+                        # this lane's first candidate in the cell: the query's k-th point goes to lane k % stride
+                        mine = first + (lane - k % stride + stride) % stride
+                        for m in range(mine, first + count, stride):
+                            grad_c += wide_gradient_term(i, cell_points[m], xi, particle_x, params, wide, wide_norm)
+                        k += count
+                    else:
+                        for m in range(first, first + count):
                             grad_c += wide_gradient_term(i, cell_points[m], xi, particle_x, params, wide, wide_norm)
         if wp.static(rows):
             grad_c = wp.tile_extract(wp.tile_sum(wp.tile(grad_c, preserve_type=True)), 0)

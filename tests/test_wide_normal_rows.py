@@ -41,3 +41,19 @@ def test_wide_normal_row_kernels_equal_thread_kernels_on_cpu(cell_grid):
     np.testing.assert_array_equal(_wide(rows), _wide(threads))
     np.testing.assert_array_equal(rows.positions(), threads.positions())
     np.testing.assert_array_equal(rows.pressure(), threads.pressure())
+
+
+def test_wide_normal_cell_rows_equal_hash_grid_rows_on_cuda(cuda_device):
+    """On a GPU a block has many lanes: the CellGrid row form (each lane jumps to its own candidates of each cell,
+    session 22) must give the HashGrid row form's partial sums, bit for bit, so a frame loop is the host step."""
+    spec = load_scene("droplet_on_plate.toml", *WIDE)
+    hashed = Simulation(spec, cuda_device, graph=False, row_kernels=True)  # host-driven: wp.HashGrid
+    cells = Simulation(spec, cuda_device, graph=True, row_kernels=True)  # a CUDA frame loop bins with a CellGrid
+    for _ in range(2):
+        hashed.advance_frame()
+        cells.advance_frame()
+    assert cells.solver.graph_mode == "loop" and cells.solver.neighbors.cell_grid
+    assert cells.steps == hashed.steps > 4
+    assert np.abs(_wide(hashed)).max() > 0
+    np.testing.assert_array_equal(_wide(cells), _wide(hashed))
+    np.testing.assert_array_equal(cells.positions(), hashed.positions())
