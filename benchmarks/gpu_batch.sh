@@ -13,7 +13,8 @@
 #   frontier  the whole frontier sweep on the GPU
 #   frontier-tol   CG 1e-3 against CG 1e-4, both in graph form, on every case in one call (one card: session
 #             21's 1e-3 graph runs ran on an H200 beside session 20's H100 bases, so their speed-up is unmeasured);
-#             merged with the sweep so far as frontier_${TAG}-merged
+#             merged with the sweep so far as frontier_${TAG}-merged; then the impact at R/dx 24 with both
+#             tolerances and WCSPH ($TOL24_T seconds, default 120: session 21's equal-error ratio there was 2.6)
 #   frontier-fine  the impact case at R/dx 32, ISPH and WCSPH in graph form, with the run-health fields
 #             (max speed / U, smallest frame-mean dt, pieces at the maximum): session 21's ISPH run there took 12244
 #             steps (24x R/dx 24's) and 429 s; merged likewise
@@ -26,7 +27,9 @@
 #             $WET_CASES "theta_eq:theta_start ..." for a subset
 #   profile   per-kernel time of host-driven steps (`dropsph plan --profile`) of the 3D Laplace drop at R/dx 16
 #             (wide normals: 8x the impact step's time on the H100 in session 20, unexplained) and of the impact
-#             scene at R/dx 16, h/dx 3 (the frontier's); JSON to profile_${TAG}-{drop3d,impact}.json
+#             scene at R/dx 16, h/dx 3 (the frontier's); JSON to profile_${TAG}-{drop3d,impact}.json; with
+#             $PROFILE_BASE (a checkout, e.g. .gpu/prev = git archive of an earlier commit, carried) the drop is
+#             profiled with that engine too, first, on the same card: profile_${TAG}-drop3d-base.json
 #   base      (run here, before the device calls) write .gpu/base = git archive 65d03a9, the engine before the
 #             speed work that `speed` compares against; carry .gpu to the device
 # Each part runs under `timeout` ($PART_T seconds, default 280) so that what it finished is kept;
@@ -40,7 +43,7 @@ cd "$(dirname "$0")/.."
 # run both engines from source on the device (no install there): their packages map kernels/ and scenes/ in
 # (see pyproject.toml), so the parts that run Python link them into the package folders first
 from_source() {
-  for root in . .gpu/base; do
+  for root in . .gpu/base ${PROFILE_BASE:-}; do
     for sub in kernels scenes; do
       [ ! -d "$root/$sub" ] || [ -e "$root/dropsph_warp/$sub" ] || ln -s "../$sub" "$root/dropsph_warp/$sub"
     done
@@ -50,7 +53,7 @@ from_source() {
 # frontier-fine have written, as frontier_${tag}-merged (the analysis compares times within one card only)
 merge_frontier() {
   local parts=(benchmarks/results/frontier_gpu-s21-merged.json)
-  for f in "benchmarks/results/frontier_${tag}-tol.json" "benchmarks/results/frontier_${tag}-fine.json"; do
+  for f in benchmarks/results/frontier_"${tag}"-{tol,tol24,fine}.json; do
     [ ! -f "$f" ] || parts+=("$f")
   done
   python3 -m benchmarks.frontier --merge "${parts[@]}" --tag "${tag}-merged"
@@ -104,6 +107,9 @@ for part in "$@"; do
       from_source
       timeout "$part_t" python3 -m benchmarks.frontier --device cuda --configs isph-cg-1e-4-graph isph-cg-1e-3-graph \
         --budget $((part_t - 20)) --tag "${tag}-tol" >>"$log" 2>&1
+      # and at the impact's R/dx 24, where the equal-error ratio was 2.6 (session 21): does CG 1e-3 reach 3x?
+      timeout "${TOL24_T:-120}" python3 -m benchmarks.frontier --device cuda --cases impact --levels 24 \
+        --configs isph-cg-1e-4-graph isph-cg-1e-3-graph wcsph-graph --tag "${tag}-tol24" >>"$log" 2>&1
       merge_frontier >>"$log" 2>&1 ;;
     frontier-fine)
       from_source
@@ -118,10 +124,15 @@ for part in "$@"; do
       impact=(--set numerics.particle_spacing=1.25e-4 --set physics.surface_tension=0.07
         --set 'physics.surface_tension_model="laplace_pressure"' --set "fluid.0.center=[0.0, 0.0023, 0.0]"
         --set "fluid.0.velocity=[0.0, -1.32, 0.0]" --set numerics.support_ratio=3.0)
+      if [ -n "${PROFILE_BASE:-}" ]; then
+        (cd "$PROFILE_BASE" && PYTHONPATH="$PWD:${PYTHONPATH#*:}" timeout $((part_t / 4)) python3 -m dropsph_warp plan \
+          scenes/laplace_2d.toml "${drop3d[@]}" --profile 20 --device cuda:0 \
+          --json "$OLDPWD/benchmarks/results/profile_${tag}-drop3d-base.json") >>"$log" 2>&1
+      fi
       timeout $((part_t / 2)) python3 -m dropsph_warp plan scenes/laplace_2d.toml "${drop3d[@]}" --profile 20 \
-        --device cuda:0 --json "$out/profile_${tag}-drop3d.json" >>"$log" 2>&1
+        --device cuda:0 --json "benchmarks/results/profile_${tag}-drop3d.json" >>"$log" 2>&1
       timeout $((part_t / 2)) python3 -m dropsph_warp plan scenes/droplet_on_plate.toml "${impact[@]}" --profile 20 \
-        --device cuda:0 --json "$out/profile_${tag}-impact.json" >>"$log" 2>&1 ;;
+        --device cuda:0 --json "benchmarks/results/profile_${tag}-impact.json" >>"$log" 2>&1 ;;
     *) echo "unknown part $part" | tee -a "$log" ;;
   esac
   echo "== $part rc=$? ($(date -u +%H:%M:%S))" | tee -a "$log"
