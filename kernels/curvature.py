@@ -111,6 +111,13 @@ def wide_gradient_term(
     return term
 
 
+@wp.func
+def lane_offset(k: int, lane: int, stride: int):
+    """Offset, in a cell whose first point is the query's k-th candidate, of the first point that ``lane`` of
+    ``stride`` lanes takes when the query's n-th candidate is lane n % stride's (0 <= lane < stride)."""
+    return (lane - k % stride + stride) % stride
+
+
 def _wide_normals_grid(rows: bool):
     row_wp = wp if rows else None  # see row_kernel_pair: the row form's tid only
 
@@ -209,9 +216,7 @@ def _wide_normals_cells(rows: bool):
                     first = cell_start[s]
                     count = cell_count[s]
                     if wp.static(rows):
-                        # this lane's first candidate in the cell: the query's k-th point goes to lane k % stride
-                        mine = first + (lane - k % stride + stride) % stride
-                        for m in range(mine, first + count, stride):
+                        for m in range(first + lane_offset(k, lane, stride), first + count, stride):
                             grad_c += wide_gradient_term(i, cell_points[m], xi, particle_x, params, wide, wide_norm)
                         k += count
                     else:

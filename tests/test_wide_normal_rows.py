@@ -6,9 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import warp as wp
 from conftest import load_scene
 
 from dropsph_warp import Simulation
+from dropsph_warp.kernels.curvature import lane_offset
 
 WIDE = [
     "numerics.particle_spacing=5e-4",
@@ -57,3 +59,30 @@ def test_wide_normal_cell_rows_equal_hash_grid_rows_on_cuda(cuda_device):
     assert np.abs(_wide(hashed)).max() > 0
     np.testing.assert_array_equal(_wide(cells), _wide(hashed))
     np.testing.assert_array_equal(cells.positions(), hashed.positions())
+
+
+@wp.kernel
+def _lanes_of_cells(
+    cell_count: wp.array(dtype=wp.int32), stride: int, lane_of: wp.array(dtype=wp.int32), hits: wp.array(dtype=int)
+):
+    # one thread plays every lane of a block: each lane takes its candidates cell by cell as the CellGrid row form
+    lane = wp.tid()
+    k = int(0)
+    for c in range(cell_count.shape[0]):
+        for m in range(k + lane_offset(k, lane, stride), k + cell_count[c], stride):
+            lane_of[m] = lane
+            wp.atomic_add(hits, m, 1)
+        k += cell_count[c]
+
+
+@pytest.mark.parametrize("stride", [1, 3, 32, 64])
+def test_lane_offset_gives_each_candidate_to_lane_k_mod_block_dim(stride):
+    """The CellGrid row form's jump to a lane's candidates (a block of many lanes on a GPU only) hands the query's
+    k-th candidate to lane k % block_dim, as the HashGrid form's walk over the whole query does, and each once."""
+    counts = np.random.default_rng(7).integers(0, 40, size=125).astype(np.int32)  # 5^3 cells, empty ones too
+    total = int(counts.sum())
+    lane_of = wp.full(total, -1, dtype=wp.int32, device="cpu")
+    hits = wp.zeros(total, dtype=int, device="cpu")
+    wp.launch(_lanes_of_cells, dim=stride, inputs=[wp.array(counts, device="cpu"), stride, lane_of, hits], device="cpu")
+    np.testing.assert_array_equal(hits.numpy(), 1)
+    np.testing.assert_array_equal(lane_of.numpy(), np.arange(total) % stride)
