@@ -53,6 +53,9 @@ DET_MIN = 0.02  # smallest |det L^-1| renormalised (a half space gives 0.25 in 2
 # a wide normal under this fraction of a flat surface's |grad c| has no direction (its unit vector is round-off:
 # the mid-plane of a sheet three particles thick, where the two faces' gradients cancel)
 DIRECTION_MIN = 0.05
+# cells whose gap to the query centre exceeds the wide support by this many cell widths are skipped: far more than
+# the float32 rounding of the binning (x / width ~ 1e2, so ~1e-5), far less than a particle spacing
+CULL_MARGIN = wp.constant(1.0e-3)
 
 
 def flat_surface_gradient(support: float, dimension: int) -> float:
@@ -109,6 +112,16 @@ def wide_gradient_term(
         if r < wide:
             term = params.volume * cubic_grad(rij, r, wide, wide_norm)
     return term
+
+
+@wp.func
+def cell_gap(u: float, c: int, lo: int, hi: int, dim: int):
+    """Gap, in cell widths, between a query centre at u (its coordinate / cell width) and cell c of an axis whose
+    query spans cells lo..hi: 0 inside the cell, and 0 where the span wraps the whole table (2D's z, a small table:
+    the cell coordinate no longer says where its points are)."""
+    if hi - lo + 1 >= dim:
+        return 0.0
+    return wp.max(wp.max(float(c) - u, u - float(c + 1)), 0.0)
 
 
 @wp.func
@@ -208,20 +221,30 @@ def _wide_normals_cells(rows: bool):
         grad_c = wp.vec3(0.0)
         lo = query_start(xi, wide, cell_width_inv)
         hi = query_stop(xi, wide, cell_width_inv, dims, lo)
+        u = xi * cell_width_inv  # the position in cell widths, as the grid binned it
+        reach = wide * cell_width_inv + CULL_MARGIN
         k = int(0)
         for cz in range(lo[2], hi[2] + 1):
+            gz = cell_gap(u[2], cz, lo[2], hi[2], dims[2])
             for cy in range(lo[1], hi[1] + 1):
+                gy = cell_gap(u[1], cy, lo[1], hi[1], dims[1])
                 for cx in range(lo[0], hi[0] + 1):
                     s = cell_slot(cx, cy, cz, dims)
+                    gx = cell_gap(u[0], cx, lo[0], hi[0], dims[0])
+                    # a cell wholly beyond the wide support adds only zero terms: skipped (the 5^3 box's
+                    # corners, ~1/3 of its candidates in 3D), the same sum bit for bit
+                    near = gx * gx + gy * gy + gz * gz < reach * reach
                     first = cell_start[s]
                     count = cell_count[s]
                     if wp.static(rows):
-                        for m in range(first + lane_offset(k, lane, stride), first + count, stride):
-                            grad_c += wide_gradient_term(i, cell_points[m], xi, particle_x, params, wide, wide_norm)
+                        if near:
+                            for m in range(first + lane_offset(k, lane, stride), first + count, stride):
+                                grad_c += wide_gradient_term(i, cell_points[m], xi, particle_x, params, wide, wide_norm)
                         k += count
                     else:
-                        for m in range(first, first + count):
-                            grad_c += wide_gradient_term(i, cell_points[m], xi, particle_x, params, wide, wide_norm)
+                        if near:
+                            for m in range(first, first + count):
+                                grad_c += wide_gradient_term(i, cell_points[m], xi, particle_x, params, wide, wide_norm)
         if wp.static(rows):
             grad_c = wp.tile_extract(wp.tile_sum(wp.tile(grad_c, preserve_type=True)), 0)
         if lane == 0:

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import warp as wp
-from conftest import load_scene
+from conftest import ESCAPE_2D, load_scene
 
 from dropsph_warp import Simulation
 from dropsph_warp.kernels.curvature import lane_offset
@@ -27,9 +27,12 @@ def _wide(sim) -> np.ndarray:
     return next(t.wide_normals for t in sim.solver.terms if getattr(t, "wide_normals", None) is not None).numpy()
 
 
+@pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("cell_grid", [False, True])
-def test_wide_normal_row_kernels_equal_thread_kernels_on_cpu(cell_grid):
-    spec = load_scene("droplet_on_plate.toml", *WIDE)
+def test_wide_normal_row_kernels_equal_thread_kernels_on_cpu(cell_grid, dim):
+    """Also the CellGrid form's skipped cells (wholly beyond the wide support, session 22): the same sums; in 2D the
+    z span wraps the one-cell table, where nothing may be skipped by z."""
+    spec = load_scene("droplet_on_plate.toml", *WIDE, *(ESCAPE_2D[1:] if dim == 2 else []))
     threads = Simulation(spec, "cpu", row_kernels=False)
     rows = Simulation(spec, "cpu", graph=cell_grid, row_kernels=True)
     if cell_grid:
