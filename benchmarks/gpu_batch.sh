@@ -30,6 +30,8 @@
 #             scene at R/dx 16, h/dx 3 (the frontier's); JSON to profile_${TAG}-{drop3d,impact}.json; with
 #             $PROFILE_BASE (a checkout, e.g. .gpu/prev = git archive of an earlier commit, carried) the drop is
 #             profiled with that engine too, first, on the same card: profile_${TAG}-drop3d-base.json
+#   cudatests the tests that need a GPU (tests/test_cuda.py: CPU against CUDA; tests/test_wide_normal_rows.py: the
+#             CellGrid wide-normal row form against the HashGrid row form, bit for bit), with the CPU ones beside them
 #   base      (run here, before the device calls) write .gpu/base = git archive 65d03a9, the engine before the
 #             speed work that `speed` compares against; carry .gpu to the device
 # Each part runs under `timeout` ($PART_T seconds, default 280) so that what it finished is kept;
@@ -96,6 +98,10 @@ for part in "$@"; do
         --set 'numerics.shifting_surface_normal="surface"' --set numerics.wall_image_lift=0.1 \
         --duration "${WET_DURATION:-auto}" ${WET_CASES:+--cases $WET_CASES} \
         --tag "${tag}-3d-snorm-lift01${WET_DURATION:+-t$WET_DURATION}" >>"$log" 2>&1 ;;
+    cudatests)
+      from_source
+      timeout "$part_t" python3 -m pytest -q -rs -p no:cacheprovider tests/test_cuda.py tests/test_wide_normal_rows.py \
+        >>"$log" 2>&1 ;;
     base)
       rm -rf .gpu/base && mkdir -p .gpu/base && git archive 65d03a9 | tar -x -C .gpu/base \
         && rm -rf .gpu/base/benchmarks/results .gpu/base/tests && echo "wrote .gpu/base (65d03a9)" | tee -a "$log" ;;

@@ -23,6 +23,7 @@ def test_script_parses_and_documents_its_parts():
         "wetting3d",
         "base",
         "profile",
+        "cudatests",
     ):
         assert f"#   {part}" in text and f"    {part})" in text
 
