@@ -38,6 +38,13 @@ def test_smoke_sweep_gives_every_case_a_finite_error(tmp_path):
     assert impact["max_speed_over_U"] >= 0.5 and impact["pieces_at_max"] >= 1  # it falls at U before it spreads
     assert 0.0 < impact["body_fraction_at_max"] <= 1.0
     assert impact["fastest_particle"]["height_over_dx"] > 0.0 and 0.0 < impact["t_of_smallest_dt_over_D0_U"] <= 2.5
+    at = impact["at_smallest_dt"]  # what held dt down there: the frame's fastest particle's CFL limit, the guard
+    assert 0.0 < at["last_step_dt_s"] and math.isfinite(at["cfl_limit_s"]) and 0.0 < at["guard_scale"] <= 1.0
+    # no step may exceed a limit of its own: the last step is at most the smallest of its limits (the CFL one is the
+    # frame's fastest particle's, which may be an earlier step's)
+    assert at["last_step_dt_s"] <= min(at["acceleration_limit_s"], at["fixed_limit_s"]) * 1.000001
+    assert 0.0 < impact["smallest_guard_scale"] <= at["guard_scale"]
+    assert set(impact["guard"]["rejected"]) == {"ppe_not_converged", "non_finite", "velocity_jump"}
     saved = json.loads((tmp_path / "frontier_smoke.json").read_text())
     assert len(saved["runs"]) == len(runs) and set(saved["analysis"]) == {r["case"] for r in runs}
     assert (tmp_path / "frontier_smoke.md").read_text().startswith("# Speed-accuracy frontier")

@@ -107,6 +107,9 @@ def _result(sim, timer: Timer, error: float, **extra) -> dict:
         "ppe_iterations_mean": sim.ppe_iterations_total / max(sim.steps, 1),
         "particles": sim.fluid_count,
         "simulated_s": sim.time,
+        # the step guard's work (retries by reason, steps accepted although they failed): a time step that
+        # collapses under repeated retries shows here, not in the adaptive dt
+        "guard": sim.guard.counters.to_dict() if sim.guard is not None else None,
         **extra,
     }
 
@@ -275,6 +278,7 @@ def impact(config: Config, level: float, device: str, dim: int = 3) -> dict:
     = 26.6 < 57.7: deposition); beta_max = max spread diameter (of the largest connected droplet, particles
     within 2 dx of the plate) / D0 against
     the middle of the correlations' band; stops 0.5 D0/U after the maximum or at 2.5 D0/U."""
+    from dropsph_warp.kernels import step as stk
     from dropsph_warp.metrics import connected_components, spread_diameter
 
     prm = impact_parameters()
@@ -297,13 +301,32 @@ def impact(config: Config, level: float, device: str, dim: int = 3) -> dict:
     # the run's health beside beta: the fastest particle, the smallest mean step of a frame (a time step that
     # collapses), and how many pieces the drop is in when the spread peaks
     fastest, smallest_dt, pieces_at_best, body_at_best = 0.0, math.inf, 0, 0
-    t_smallest_dt, fastest_where = 0.0, {}
+    t_smallest_dt, fastest_where, at_smallest_dt = 0.0, {}, {}
+    cfl_dx = sim.spec.numerics.cfl * dx
+    sound_speed = float(getattr(sim.solver, "sound_speed", 0.0))
+    smallest_scale = 1.0
     while sim.time < 2.5 * t_unit:
         t0, steps0 = sim.time, sim.steps
         timer.advance(sim, 0.05 * t_unit)
         frame_dt = (sim.time - t0) / max(sim.steps - steps0, 1)
+        scale = sim.guard.scale if sim.guard is not None else 1.0
+        smallest_scale = min(smallest_scale, scale)
         if frame_dt < smallest_dt:
             smallest_dt, t_smallest_dt = frame_dt, sim.time
+            # which limit held dt there: the CFL limit of the frame's fastest particle (near the frame-mean dt:
+            # the speed held it; far above: the acceleration, viscous or capillary limit) and the guard's back-off
+            last = sim.last_step
+            speed = last.max_speed if last is not None else 0.0
+            acc = float(sim.solver.scalars.numpy()[stk.MAX_ACC])  # the last step's largest |a| of the forces
+            at_smallest_dt = {
+                "last_step_dt_s": last.dt if last is not None else None,
+                # WCSPH's CFL limit is acoustic, cfl dx / (c0 + |u|)
+                "cfl_limit_s": cfl_dx / (sound_speed + speed) if sound_speed + speed > 0 else None,
+                "acceleration_limit_s": sim.spec.numerics.force_number * math.sqrt(dx / acc) if acc > 0 else None,
+                "fixed_limit_s": sim.solver._fixed_limit(),  # viscous and the terms' own (capillary)
+                "max_speed_over_U": speed / prm["U"],
+                "guard_scale": scale,
+            }
         x = sim.positions()
         speed = np.linalg.norm(sim.velocities(), axis=1)
         k = int(np.argmax(speed)) if len(speed) else 0
@@ -337,6 +360,8 @@ def impact(config: Config, level: float, device: str, dim: int = 3) -> dict:
         max_speed_over_U=fastest / prm["U"],
         smallest_frame_mean_dt_s=smallest_dt,
         t_of_smallest_dt_over_D0_U=t_smallest_dt / t_unit,
+        at_smallest_dt=at_smallest_dt,
+        smallest_guard_scale=smallest_scale,
         fastest_particle=fastest_where,
         pieces_at_max=pieces_at_best,
         body_fraction_at_max=body_at_best / max(sim.fluid_count, 1),
