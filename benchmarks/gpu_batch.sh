@@ -32,6 +32,8 @@
 #             profiled with that engine too, first, on the same card: profile_${TAG}-drop3d-base.json
 #   cudatests the tests that need a GPU (tests/test_cuda.py: CPU against CUDA; tests/test_wide_normal_rows.py: the
 #             CellGrid wide-normal row form against the HashGrid row form, bit for bit), with the CPU ones beside them
+#   prev      (run here, before the device calls) write .gpu/prev = git archive $PREV (default HEAD~1), the checkout
+#             that `profile` compares against with PROFILE_BASE=.gpu/prev; carry .gpu to the device
 #   base      (run here, before the device calls) write .gpu/base = git archive 65d03a9, the engine before the
 #             speed work that `speed` compares against; carry .gpu to the device
 # Each part runs under `timeout` ($PART_T seconds, default 280) so that what it finished is kept;
@@ -102,6 +104,10 @@ for part in "$@"; do
       from_source
       timeout "$part_t" python3 -m pytest -q -rs -p no:cacheprovider tests/test_cuda.py tests/test_wide_normal_rows.py \
         >>"$log" 2>&1 ;;
+    prev)
+      rm -rf .gpu/prev && mkdir -p .gpu/prev && git archive "${PREV:-HEAD~1}" | tar -x -C .gpu/prev \
+        && rm -rf .gpu/prev/benchmarks/results .gpu/prev/tests \
+        && echo "wrote .gpu/prev ($(git rev-parse --short "${PREV:-HEAD~1}"))" | tee -a "$log" ;;
     base)
       rm -rf .gpu/base && mkdir -p .gpu/base && git archive 65d03a9 | tar -x -C .gpu/base \
         && rm -rf .gpu/base/benchmarks/results .gpu/base/tests && echo "wrote .gpu/base (65d03a9)" | tee -a "$log" ;;

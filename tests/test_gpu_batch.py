@@ -24,6 +24,7 @@ def test_script_parses_and_documents_its_parts():
         "base",
         "profile",
         "cudatests",
+        "prev",
     ):
         assert f"#   {part}" in text and f"    {part})" in text
 
