@@ -273,6 +273,24 @@ def impact_parameters() -> dict:
     return {"U": u, "mu": mu, "band": band, "mid": 0.5 * (band["min"] + band["max"])}
 
 
+def impact_simulation(config: Config, level: float, device: str):
+    """The impact case's simulation at R/dx = ``level`` (``droplet_on_plate.toml``, the drop 0.3 mm above the plate
+    falling at U, sigma 0.07 N/m by the Laplace-pressure model, mu for Re 200), before its first step."""
+    prm = impact_parameters()
+    r = 0.5 * IMPACT_D0
+    ov = [
+        f"numerics.particle_spacing={r / level}",
+        "physics.surface_tension=0.07",
+        'physics.surface_tension_model="laplace_pressure"',
+        f"physics.viscosity={prm['mu']}",
+        f"fluid.0.center=[0.0, {r + 0.3e-3}, 0.0]",
+        f"fluid.0.velocity=[0.0, {-prm['U']}, 0.0]",
+        "numerics.dt_max=1e-4",
+        *config.overrides(),
+    ]
+    return _simulation("droplet_on_plate.toml", ov, device)
+
+
 def impact(config: Config, level: float, device: str, dim: int = 3) -> dict:
     """3D drop D0 = 4 mm onto a plate (theta 90 deg, no wetting force) at We = 50, Re = 200 (K = sqrt(We) Re^1/4
     = 26.6 < 57.7: deposition); beta_max = max spread diameter (of the largest connected droplet, particles
@@ -282,19 +300,8 @@ def impact(config: Config, level: float, device: str, dim: int = 3) -> dict:
     from dropsph_warp.metrics import connected_components, spread_diameter
 
     prm = impact_parameters()
-    r = 0.5 * IMPACT_D0
-    dx = r / level
-    ov = [
-        f"numerics.particle_spacing={dx}",
-        "physics.surface_tension=0.07",
-        'physics.surface_tension_model="laplace_pressure"',
-        f"physics.viscosity={prm['mu']}",
-        f"fluid.0.center=[0.0, {r + 0.3e-3}, 0.0]",
-        f"fluid.0.velocity=[0.0, {-prm['U']}, 0.0]",
-        "numerics.dt_max=1e-4",
-        *config.overrides(),
-    ]
-    sim = _simulation("droplet_on_plate.toml", ov, device)
+    dx = 0.5 * IMPACT_D0 / level
+    sim = impact_simulation(config, level, device)
     t_unit = IMPACT_D0 / prm["U"]
     timer = Timer(device)
     best, t_best = 0.0, 0.0
