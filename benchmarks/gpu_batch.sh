@@ -18,6 +18,8 @@
 #   frontier-fine  the impact case at R/dx 32, ISPH and WCSPH in graph form, with the run-health fields
 #             (max speed / U, smallest frame-mean dt, pieces at the maximum): session 21's ISPH run there took 12244
 #             steps (24x R/dx 24's) and 429 s; merged likewise
+#   dt-trace  the frontier impact's dt against its limits and the guard, frame by frame, at R/dx $TRACE_RES (default
+#             32) to 2.2 D0/U (benchmarks/impact_dt_trace.py; session 21's R/dx 32 dt collapse, undiagnosed)
 #   impact    3D impact beta_max (issue 3) at We 30 / 100 / 200, ghost-filled free surface, Morris walls, theta = 90
 #             deg by wall images, R/dx in $IMP_RES (default "24 32"); each run's row is written as it ends
 #   wetting3d 3D sessile table (issue 3, within 3 deg on a GPU) at R0/dx in $WET_RES (default 12), with the
@@ -89,6 +91,10 @@ for part in "$@"; do
       from_source
       timeout "$part_t" python3 -m benchmarks.frontier --device cuda --cases laplace oscillation \
         --budget $((part_t - 40)) --tag "${tag}-drops" >>"$log" 2>&1 ;;
+    dt-trace)
+      from_source
+      timeout "$part_t" python3 -m benchmarks.impact_dt_trace --device cuda:0 --r-over-dx "${TRACE_RES:-32}" \
+        --until 2.2 --budget $((part_t - 60)) --tag "${tag}-r${TRACE_RES:-32}" >>"$log" 2>&1 ;;
     impact)
       from_source
       timeout "$part_t" python3 -m benchmarks.validate_impact --device cuda:0 --r-over-dx ${IMP_RES:-24 32} \

@@ -25,6 +25,7 @@ def test_script_parses_and_documents_its_parts():
         "profile",
         "cudatests",
         "prev",
+        "dt-trace",
     ):
         assert f"#   {part}" in text and f"    {part})" in text
 
