@@ -158,7 +158,7 @@ def plot(result: dict, path) -> None:
     ax.set_xlabel("t / (D0 / U)")
     ax.set_ylabel("dt [µs]")
     cfg = result["config"]["config"]
-    ax.set_title(f"impact We 50 Re 200, R/dx {result['r_over_dx']:g}, {cfg} ({result['card']})")
+    ax.set_title(f"impact We 50 Re 200, R/dx {result['r_over_dx']:g}, {cfg}\n{result['card']}", fontsize=9)
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
