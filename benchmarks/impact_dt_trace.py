@@ -12,14 +12,18 @@ PPE iterations, where the fastest particle is, and how many pieces the liquid is
     python -m benchmarks.impact_dt_trace --r-over-dx 24 --until 2.2 --device cpu --tag cpu-r24
 
 Prints a table; writes ``benchmarks/results/impact_dt_trace_<tag>.json`` (each frame's row as it ends, so a run
-cut off by ``--budget`` keeps what it traced) and a PNG of dt and its limits against time.
+cut off by ``--budget`` keeps what it traced) and a PNG of dt and its limits against time. ``--checkpoint PATH``
+saves the state after every frame and ``--resume`` goes on from it (the CPU's R/dx 32 trace, ~4 s a step, can be
+continued by a later session: the CPU resumes bit for bit).
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -27,6 +31,7 @@ from benchmarks.common import RESULTS, device_name, markdown_table, write_json
 from benchmarks.frontier.cases import IMPACT_D0, impact_parameters, impact_simulation
 from benchmarks.frontier.sweep import BASE as ISPH_BASE
 from benchmarks.frontier.sweep import GRAPH, VARIANTS, WCSPH, WCSPH_GRAPH
+from dropsph_warp.errors import InputError
 
 CONFIGS = {c.name: c for c in (ISPH_BASE, GRAPH, WCSPH, WCSPH_GRAPH, *VARIANTS)}
 COLUMNS = [
@@ -60,10 +65,23 @@ def _limits(sim, dx: float, speed: float) -> tuple[float | None, float | None, f
     return cfl, acc_limit, sim.solver._fixed_limit()
 
 
-def trace(config_name: str, level: float, until: float, device: str, budget: float, out_json=None) -> dict:
-    """Frames of 0.05 D0/U to ``until`` D0/U (or ``budget`` seconds of wall time) of the impact at R/dx ``level``."""
+def trace(
+    config_name: str,
+    level: float,
+    until: float,
+    device: str,
+    budget: float,
+    out_json=None,
+    checkpoint=None,
+    resume: bool = False,
+) -> dict:
+    """Frames of 0.05 D0/U to ``until`` D0/U (or ``budget`` seconds of wall time) of the impact at R/dx ``level``.
+
+    ``checkpoint``: an .npz written after every frame (the simulation's state and the frames traced), from which
+    ``resume`` continues (a CPU trace of R/dx 32 takes hours: it can go on in a later session)."""
     import warp as wp
 
+    from dropsph_warp.checkpoint import load_checkpoint, save_checkpoint
     from dropsph_warp.metrics import connected_components
 
     config = CONFIGS[config_name]
@@ -83,9 +101,15 @@ def trace(config_name: str, level: float, until: float, device: str, budget: flo
         "D0": IMPACT_D0,
         "frames": [],
     }
+    if resume:
+        saved = load_checkpoint(checkpoint, sim.spec)
+        sim.load_state_dict(saved)
+        result["frames"] = list(saved["metrics_frames"])
     t_wall = time.perf_counter()
     retries_before = {"ppe_not_converged": 0, "non_finite": 0, "velocity_jump": 0}
-    iterations_before = 0
+    if sim.guard is not None:
+        retries_before = dict(sim.guard.counters.rejected)
+    iterations_before = sim.ppe_iterations_total
     while sim.time < until * t_unit - 1e-12 and time.perf_counter() - t_wall < budget:
         t0, steps0 = sim.time, sim.steps
         sim.advance(0.05 * t_unit)
@@ -122,6 +146,8 @@ def trace(config_name: str, level: float, until: float, device: str, budget: flo
         print(" | ".join(_fmt(row[c]) for c in COLUMNS), flush=True)
         if out_json is not None:
             write_json(out_json, result)  # as it goes: a budget cut keeps the frames traced
+        if checkpoint is not None:
+            save_checkpoint(sim, checkpoint, metrics_frames=result["frames"])
     result["wall_s"] = time.perf_counter() - t_wall
     result["steps"] = sim.steps
     return result
@@ -173,12 +199,29 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--budget", type=float, default=math.inf, help="wall seconds after which no frame starts")
     ap.add_argument("--tag", default="latest")
+    ap.add_argument("--checkpoint", type=Path, default=None, help="write the state here after every frame (.npz)")
+    ap.add_argument("--resume", action="store_true", help="continue from --checkpoint (the same case and R/dx)")
     args = ap.parse_args(argv)
     if args.r_over_dx <= 0 or args.until <= 0:
         ap.error(f"--r-over-dx and --until must be > 0 (got {args.r_over_dx}, {args.until})")
+    if args.resume and args.checkpoint is None:
+        ap.error("--resume needs --checkpoint PATH (the file a traced run wrote)")
     out = RESULTS / f"impact_dt_trace_{args.tag}.json"
     print(" | ".join(COLUMNS))
-    result = trace(args.config, args.r_over_dx, args.until, args.device, args.budget, out_json=out)
+    try:
+        result = trace(
+            args.config,
+            args.r_over_dx,
+            args.until,
+            args.device,
+            args.budget,
+            out_json=out,
+            checkpoint=args.checkpoint,
+            resume=args.resume,
+        )
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     write_json(out, result)
     plot(result, out.with_suffix(".png"))
     print(markdown_table(result["frames"], COLUMNS))

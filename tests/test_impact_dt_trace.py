@@ -30,3 +30,27 @@ def test_bad_arguments_are_refused(capsys):
     with pytest.raises(SystemExit):
         tr.main(["--r-over-dx", "0"])
     assert "--r-over-dx and --until must be > 0" in capsys.readouterr().err
+
+
+def test_a_resumed_trace_continues_the_same_run(tmp_path, monkeypatch):
+    """--checkpoint / --resume: a trace stopped at 0.1 D0/U and resumed to 0.15 gives the uninterrupted trace's
+    frames (the CPU resumes bit for bit)."""
+    monkeypatch.setattr(tr, "RESULTS", tmp_path)
+    ckpt = tmp_path / "trace.npz"
+    assert tr.main(["--r-over-dx", "4", "--until", "0.15", "--tag", "whole"]) == 0
+    assert tr.main(["--r-over-dx", "4", "--until", "0.1", "--tag", "parts", "--checkpoint", str(ckpt)]) == 0
+    assert (
+        tr.main(["--r-over-dx", "4", "--until", "0.15", "--tag", "parts", "--checkpoint", str(ckpt), "--resume"]) == 0
+    )
+    whole = json.loads((tmp_path / "impact_dt_trace_whole.json").read_text())["frames"]
+    parts = json.loads((tmp_path / "impact_dt_trace_parts.json").read_text())["frames"]
+    assert parts == whole and len(parts) == 3
+
+
+def test_resume_without_a_checkpoint_is_refused(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(tr, "RESULTS", tmp_path)
+    with pytest.raises(SystemExit):
+        tr.main(["--resume"])
+    assert "--resume needs --checkpoint" in capsys.readouterr().err
+    assert tr.main(["--r-over-dx", "4", "--checkpoint", str(tmp_path / "none.npz"), "--resume"]) == 2
+    assert "no checkpoint to resume from" in capsys.readouterr().err
