@@ -236,15 +236,10 @@ def _wide_normals_cells(rows: bool):
                     near = gx * gx + gy * gy + gz * gz < reach * reach
                     first = cell_start[s]
                     count = cell_count[s]
-                    if wp.static(rows):
-                        if near:
-                            for m in range(first + lane_offset(k, lane, stride), first + count, stride):
-                                grad_c += wide_gradient_term(i, cell_points[m], xi, particle_x, params, wide, wide_norm)
-                        k += count
-                    else:
-                        if near:
-                            for m in range(first, first + count):
-                                grad_c += wide_gradient_term(i, cell_points[m], xi, particle_x, params, wide, wide_norm)
+                    if near:  # the thread form: one lane, offset 0, stride 1
+                        for m in range(first + lane_offset(k, lane, stride), first + count, stride):
+                            grad_c += wide_gradient_term(i, cell_points[m], xi, particle_x, params, wide, wide_norm)
+                    k += count
         if wp.static(rows):
             grad_c = wp.tile_extract(wp.tile_sum(wp.tile(grad_c, preserve_type=True)), 0)
         if lane == 0:
