@@ -64,6 +64,11 @@ merge_frontier() {
   done
   python3 -m benchmarks.frontier --merge "${parts[@]}" --tag "${tag}-merged"
 }
+# an earlier commit's engine beside this checkout (git archive, without its results and tests): .gpu/base, .gpu/prev
+write_checkout() {
+  rm -rf "$1" && mkdir -p "$1" && git archive "$2" | tar -x -C "$1" && rm -rf "$1/benchmarks/results" "$1/tests" \
+    && echo "wrote $1 ($(git rev-parse --short "$2"))" | tee -a "$log"
+}
 out=${OUT:-benchmarks/results}
 mkdir -p "$out"
 tag=${TAG:-gpu}
@@ -111,12 +116,9 @@ for part in "$@"; do
       timeout "$part_t" python3 -m pytest -q -rs -p no:cacheprovider tests/test_cuda.py tests/test_wide_normal_rows.py \
         >>"$log" 2>&1 ;;
     prev)
-      rm -rf .gpu/prev && mkdir -p .gpu/prev && git archive "${PREV:-HEAD~1}" | tar -x -C .gpu/prev \
-        && rm -rf .gpu/prev/benchmarks/results .gpu/prev/tests \
-        && echo "wrote .gpu/prev ($(git rev-parse --short "${PREV:-HEAD~1}"))" | tee -a "$log" ;;
+      write_checkout .gpu/prev "${PREV:-HEAD~1}" ;;
     base)
-      rm -rf .gpu/base && mkdir -p .gpu/base && git archive 65d03a9 | tar -x -C .gpu/base \
-        && rm -rf .gpu/base/benchmarks/results .gpu/base/tests && echo "wrote .gpu/base (65d03a9)" | tee -a "$log" ;;
+      write_checkout .gpu/base 65d03a9 ;;
     frontier)
       from_source
       timeout "$part_t" python3 -m benchmarks.frontier --device cuda --budget $((part_t - 40)) \

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.common import RESULTS, device_name, markdown_table, write_json
-from benchmarks.frontier.cases import IMPACT_D0, impact_parameters, impact_simulation
+from benchmarks.frontier.cases import IMPACT_D0, dt_limits, impact_parameters, impact_simulation
 from benchmarks.frontier.sweep import BASE as ISPH_BASE
 from benchmarks.frontier.sweep import GRAPH, VARIANTS, WCSPH, WCSPH_GRAPH
 from dropsph_warp.errors import InputError
@@ -51,18 +51,6 @@ COLUMNS = [
     "pieces",
     "particles",
 ]
-
-
-def _limits(sim, dx: float, speed: float) -> tuple[float | None, float | None, float]:
-    """(CFL limit of ``speed``, acceleration limit of the last step, fixed limit) [s] of a simulation."""
-    from dropsph_warp.kernels import step as stk
-
-    num = sim.spec.numerics
-    c0 = float(getattr(sim.solver, "sound_speed", 0.0))
-    cfl = num.cfl * dx / (c0 + speed) if c0 + speed > 0 else None
-    acc = float(sim.solver.scalars.numpy()[stk.MAX_ACC])
-    acc_limit = num.force_number * math.sqrt(dx / acc) if acc > 0 else None
-    return cfl, acc_limit, sim.solver._fixed_limit()
 
 
 def trace(
@@ -116,7 +104,7 @@ def trace(
         wp.synchronize_device(device)
         steps = sim.steps - steps0
         speed_frame = sim.last_step.max_speed if sim.last_step is not None else 0.0
-        cfl, acc_limit, fixed = _limits(sim, dx, speed_frame)
+        limits = {k: None if v is None else 1e6 * v for k, v in dt_limits(sim, dx, speed_frame).items()}
         x = sim.positions()
         speeds = np.linalg.norm(sim.velocities(), axis=1)
         k = int(np.argmax(speeds)) if len(speeds) else 0
@@ -128,9 +116,9 @@ def trace(
             "t_over_D0_U": sim.time / t_unit,
             "steps": steps,
             "mean_dt_us": 1e6 * (sim.time - t0) / max(steps, 1),
-            "cfl_limit_us": None if cfl is None else 1e6 * cfl,
-            "acceleration_limit_us": None if acc_limit is None else 1e6 * acc_limit,
-            "fixed_limit_us": 1e6 * fixed,
+            "cfl_limit_us": limits["cfl"],
+            "acceleration_limit_us": limits["acceleration"],
+            "fixed_limit_us": limits["fixed"],
             "guard_scale": sim.guard.scale if sim.guard is not None else 1.0,
             "retries_ppe_nan_jump": f"{new['ppe_not_converged']}/{new['non_finite']}/{new['velocity_jump']}",
             "ppe_iterations_mean": (sim.ppe_iterations_total - iterations_before) / max(steps, 1),

@@ -291,12 +291,27 @@ def impact_simulation(config: Config, level: float, device: str):
     return _simulation("droplet_on_plate.toml", ov, device)
 
 
+def dt_limits(sim, dx: float, speed: float) -> dict:
+    """The adaptive step's limits [s] after ``sim``'s last step: CFL of ``speed`` [m/s] (acoustic for WCSPH,
+    cfl dx / (c0 + |u|)), the acceleration limit of the last step's largest |a| (kernels/step.py's MAX_ACC), and
+    the fixed viscous / terms' (capillary) limit; None where a limit does not bind (zero speed or acceleration)."""
+    from dropsph_warp.kernels import step as stk
+
+    num = sim.spec.numerics
+    c0 = float(getattr(sim.solver, "sound_speed", 0.0))
+    acc = float(sim.solver.scalars.numpy()[stk.MAX_ACC])
+    return {
+        "cfl": num.cfl * dx / (c0 + speed) if c0 + speed > 0 else None,
+        "acceleration": num.force_number * math.sqrt(dx / acc) if acc > 0 else None,
+        "fixed": sim.solver._fixed_limit(),
+    }
+
+
 def impact(config: Config, level: float, device: str, dim: int = 3) -> dict:
     """3D drop D0 = 4 mm onto a plate (theta 90 deg, no wetting force) at We = 50, Re = 200 (K = sqrt(We) Re^1/4
     = 26.6 < 57.7: deposition); beta_max = max spread diameter (of the largest connected droplet, particles
     within 2 dx of the plate) / D0 against
     the middle of the correlations' band; stops 0.5 D0/U after the maximum or at 2.5 D0/U."""
-    from dropsph_warp.kernels import step as stk
     from dropsph_warp.metrics import connected_components, spread_diameter
 
     prm = impact_parameters()
@@ -309,8 +324,6 @@ def impact(config: Config, level: float, device: str, dim: int = 3) -> dict:
     # collapses), and how many pieces the drop is in when the spread peaks
     fastest, smallest_dt, pieces_at_best, body_at_best = 0.0, math.inf, 0, 0
     t_smallest_dt, fastest_where, at_smallest_dt = 0.0, {}, {}
-    cfl_dx = sim.spec.numerics.cfl * dx
-    sound_speed = float(getattr(sim.solver, "sound_speed", 0.0))
     smallest_scale = 1.0
     while sim.time < 2.5 * t_unit:
         t0, steps0 = sim.time, sim.steps
@@ -324,13 +337,12 @@ def impact(config: Config, level: float, device: str, dim: int = 3) -> dict:
             # the speed held it; far above: the acceleration, viscous or capillary limit) and the guard's back-off
             last = sim.last_step
             speed = last.max_speed if last is not None else 0.0
-            acc = float(sim.solver.scalars.numpy()[stk.MAX_ACC])  # the last step's largest |a| of the forces
+            limits = dt_limits(sim, dx, speed)
             at_smallest_dt = {
                 "last_step_dt_s": last.dt if last is not None else None,
-                # WCSPH's CFL limit is acoustic, cfl dx / (c0 + |u|)
-                "cfl_limit_s": cfl_dx / (sound_speed + speed) if sound_speed + speed > 0 else None,
-                "acceleration_limit_s": sim.spec.numerics.force_number * math.sqrt(dx / acc) if acc > 0 else None,
-                "fixed_limit_s": sim.solver._fixed_limit(),  # viscous and the terms' own (capillary)
+                "cfl_limit_s": limits["cfl"],
+                "acceleration_limit_s": limits["acceleration"],
+                "fixed_limit_s": limits["fixed"],
                 "max_speed_over_U": speed / prm["U"],
                 "guard_scale": scale,
             }
