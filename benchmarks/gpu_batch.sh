@@ -20,6 +20,11 @@
 #             steps (24x R/dx 24's) and 429 s; merged likewise
 #   dt-trace  the frontier impact's dt against its limits and the guard, frame by frame, at R/dx $TRACE_RES (default
 #             32) to 2.2 D0/U (benchmarks/impact_dt_trace.py; session 21's R/dx 32 dt collapse, undiagnosed)
+#   ppe-probe the frontier impact at R/dx $TRACE_RES (32) traced to $PROBE_AT D0/U (default 1.15: session 23's H100
+#             trace collapsed in the next frame) with its checkpoint in $out, then benchmarks/ppe_failure_probe.py from
+#             it: the first unconverged PPE taken apart, the state before it as $out/ppe_probe_${TAG}-before.npz, and
+#             the trace resumed from the checkpoint to $PROBE_UNTIL (1.3) D0/U; run it without PACK (the checkpoints
+#             are ~8 MB each: one tgz of both could pass the 16 MiB a returned file may have)
 #   impact    3D impact beta_max (issue 3) at We 30 / 100 / 200, ghost-filled free surface, Morris walls, theta = 90
 #             deg by wall images, R/dx in $IMP_RES (default "24 32"); each run's row is written as it ends
 #   wetting3d 3D sessile table (issue 3, within 3 deg on a GPU) at R0/dx in $WET_RES (default 12), with the
@@ -100,6 +105,19 @@ for part in "$@"; do
       from_source
       timeout "$part_t" python3 -m benchmarks.impact_dt_trace --device cuda:0 --r-over-dx "${TRACE_RES:-32}" \
         --until 2.2 --budget $((part_t - 60)) --tag "${tag}-r${TRACE_RES:-32}" >>"$log" 2>&1 ;;
+    ppe-probe)
+      from_source
+      res=${TRACE_RES:-32}
+      ck="$out/impact_r${res}_at${PROBE_AT:-1.15}.npz"
+      timeout "$part_t" python3 -m benchmarks.impact_dt_trace --device cuda:0 --r-over-dx "$res" \
+        --until "${PROBE_AT:-1.15}" --checkpoint "$ck" --tag "${tag}-r${res}-to${PROBE_AT:-1.15}" >>"$log" 2>&1
+      timeout "$part_t" python3 -m benchmarks.ppe_failure_probe --device cuda:0 --r-over-dx "$res" --checkpoint "$ck" \
+        --max-steps "${PROBE_STEPS:-400}" --out-checkpoint "$out/ppe_probe_${tag}-before.npz" --tag "${tag}-r${res}" \
+        >>"$log" 2>&1
+      cp "$ck" "$ck.resume.npz"  # the resumed trace overwrites its checkpoint
+      timeout "$part_t" python3 -m benchmarks.impact_dt_trace --device cuda:0 --r-over-dx "$res" \
+        --until "${PROBE_UNTIL:-1.3}" --checkpoint "$ck.resume.npz" --resume --tag "${tag}-r${res}-resumed" >>"$log" 2>&1
+      rm -f "$ck.resume.npz" ;;
     impact)
       from_source
       timeout "$part_t" python3 -m benchmarks.validate_impact --device cuda:0 --r-over-dx ${IMP_RES:-24 32} \
