@@ -84,7 +84,31 @@ def row_report(sim, rows: np.ndarray, residual: np.ndarray, islands, dx: float) 
     return out
 
 
-def probe(checkpoint: Path, level: float, config_name: str, device: str, max_steps: int, out_checkpoint) -> dict:
+def compare_one_step(sim, fresh) -> dict:
+    """Load ``sim``'s state into ``fresh`` (a new Simulation of the scene), take one host step in both and compare
+    the results: a resumed run goes on exactly where these agree bit for bit. Max |difference| per array."""
+    fresh.load_state_dict(sim.state_dict())
+    out = {}
+    for s in (sim, fresh):
+        s.step()
+    n = sim.fluid_count
+    for name in ("particle_x", "particle_v", "particle_density", "particle_pressure", "particle_free_surface"):
+        a = getattr(sim._state, name).numpy()[:n].astype(np.float64)
+        b = getattr(fresh._state, name).numpy()[:n].astype(np.float64)
+        out[name] = float(np.max(np.abs(a - b))) if a.shape == b.shape else math.inf
+    out["bitwise"] = all(v == 0.0 for v in out.values())
+    return out
+
+
+def probe(
+    checkpoint,
+    level: float,
+    config_name: str,
+    device: str,
+    max_steps: int,
+    out_checkpoint,
+    live_until: float | None = None,
+) -> dict:
     import warp as wp
 
     from dropsph_warp.checkpoint import load_checkpoint, save_checkpoint
@@ -95,7 +119,11 @@ def probe(checkpoint: Path, level: float, config_name: str, device: str, max_ste
     dx = 0.5 * IMPACT_D0 / level
     t_unit = IMPACT_D0 / prm["U"]
     sim = impact_simulation(config, level, device)
-    sim.load_state_dict(load_checkpoint(checkpoint, sim.spec))
+    if live_until is None:
+        sim.load_state_dict(load_checkpoint(checkpoint, sim.spec))
+    else:  # the trace's own frames (graph form on a GPU), in this process: no checkpoint round trip
+        while sim.time < live_until * t_unit - 1e-12:
+            sim.advance(0.05 * t_unit)
     result = {
         "what": "the first unconverged PPE after a checkpoint of the frontier impact (benchmarks/ppe_failure_probe.py)",
         "config": config.to_dict(),
@@ -106,6 +134,10 @@ def probe(checkpoint: Path, level: float, config_name: str, device: str, max_ste
         "start_t_over_D0_U": sim.time / t_unit,
         "steps": [],
     }
+    if live_until is not None:
+        # does a run resumed from this state take the same next step? (the resumed traces did not collapse)
+        result["resume_vs_live_one_step"] = compare_one_step(sim, impact_simulation(config, level, device))
+        result["start_t_over_D0_U"] = sim.time / t_unit
     t_wall = time.perf_counter()
     failing = None
     for _ in range(max_steps):
@@ -163,7 +195,9 @@ def probe(checkpoint: Path, level: float, config_name: str, device: str, max_ste
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--checkpoint", type=Path, required=True, help="an impact_dt_trace.py checkpoint (.npz)")
+    start = ap.add_mutually_exclusive_group(required=True)
+    start.add_argument("--checkpoint", type=Path, help="start from an impact_dt_trace.py checkpoint (.npz)")
+    start.add_argument("--live-until", type=float, help="start from the trace's frames run here to this D0/U")
     ap.add_argument("--r-over-dx", type=float, required=True)
     ap.add_argument("--config", default=GRAPH.name, choices=sorted(CONFIGS))
     ap.add_argument("--device", default="cpu")
@@ -174,12 +208,22 @@ def main(argv=None) -> int:
     if args.r_over_dx <= 0 or args.max_steps < 1:
         ap.error(f"--r-over-dx must be > 0 and --max-steps >= 1 (got {args.r_over_dx}, {args.max_steps})")
     try:
-        result = probe(args.checkpoint, args.r_over_dx, args.config, args.device, args.max_steps, args.out_checkpoint)
+        result = probe(
+            args.checkpoint,
+            args.r_over_dx,
+            args.config,
+            args.device,
+            args.max_steps,
+            args.out_checkpoint,
+            live_until=args.live_until,
+        )
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     out = RESULTS / f"ppe_failure_probe_{args.tag}.json"
     write_json(out, result)
+    if "resume_vs_live_one_step" in result:
+        print("one host step, resumed against live:", result["resume_vs_live_one_step"])
     f = result["failure"]
     if f is None:
         print(f"no unconverged PPE in {len(result['steps'])} steps from {result['start_t_over_D0_U']:.4g} D0/U")
