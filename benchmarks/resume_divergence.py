@@ -131,6 +131,7 @@ def run(level: float, config_name: str, device: str, live_until: float) -> dict:
     ]
     # 2. one host step: live, and fresh runs of the same state (HashGrid, CellGrid)
     before = {p: a.numpy().copy() for p, a in solver_arrays(live.solver).items()}
+    live_dtypes = {p: a.dtype for p, a in solver_arrays(live.solver).items()}
     live_step = _after_step(live)
 
     def fresh(transplant=(), cell_grid=None):
@@ -147,7 +148,6 @@ def run(level: float, config_name: str, device: str, live_until: float) -> dict:
                 setattr(obj, name, wp.array(before[p], dtype=live_dtypes[p], device=device))
         return sim
 
-    live_dtypes = {p: a.dtype for p, a in solver_arrays(live.solver).items()}
     result["fresh_hashgrid_vs_live"] = _diff(_after_step(fresh(cell_grid=False)), live_step)
     result["fresh_cellgrid_vs_live"] = _diff(_after_step(fresh(cell_grid=True)), live_step)
     # 3. bisect the live arrays whose transplant makes the fresh step the live one
