@@ -9,9 +9,9 @@ bit for bit the same. This script runs the frames live to ``--live-until`` D0/U,
    the same positions, row for row;
 2. takes one host step in the live run and in fresh runs loaded from its state (the HashGrid and the CellGrid list)
    and compares positions, velocities and pressures;
-3. if the live step is not matched, copies the live solver's arrays (taken before its step) into a fresh run and
-   bisects them: the smallest set whose transplant makes the fresh step equal the live one is the state a
-   checkpoint misses (or a stale buffer the live run reads).
+3. if the live step is not matched, copies the live run's arrays (the solver's, both states', the model's; taken
+   before its step) into a fresh run and bisects them: the smallest set whose transplant makes the fresh step
+   equal the live one is the state a checkpoint misses (or a stale buffer the live run reads).
 
     python -m benchmarks.resume_divergence --device cuda:0 --r-over-dx 32 --live-until 1.15 --tag gpu-r32
 
@@ -57,8 +57,19 @@ def solver_arrays(solver) -> dict[str, wp.array]:
     return found
 
 
-def _resolve(solver, path):
-    obj = solver
+def simulation_arrays(sim) -> dict[str, wp.array]:
+    """The solver's arrays (:func:`solver_arrays`, as ``solver.<path>``), both states' (``_state.<field>``,
+    ``_next.<field>``) and the model's (``model.<name>``): everything a step can read."""
+    found = {f"solver.{p}": a for p, a in solver_arrays(sim.solver).items()}
+    for holder in ("_state", "_next", "model"):
+        for k, v in vars(getattr(sim, holder)).items():
+            if isinstance(v, wp.array):
+                found[f"{holder}.{k}"] = v
+    return found
+
+
+def _resolve(sim, path):
+    obj = sim
     parts = path.split(".")
     for part in parts[:-1]:
         if part.endswith("]"):
@@ -130,8 +141,9 @@ def run(level: float, config_name: str, device: str, live_until: float) -> dict:
         for i in differ[:5]
     ]
     # 2. one host step: live, and fresh runs of the same state (HashGrid, CellGrid)
-    before = {p: a.numpy().copy() for p, a in solver_arrays(live.solver).items()}
-    live_dtypes = {p: a.dtype for p, a in solver_arrays(live.solver).items()}
+    live_arrays = simulation_arrays(live)
+    before = {p: a.numpy().copy() for p, a in live_arrays.items()}
+    live_dtypes = {p: a.dtype for p, a in live_arrays.items()}
     live_step = _after_step(live)
 
     def fresh(transplant=(), cell_grid=None):
@@ -139,8 +151,11 @@ def run(level: float, config_name: str, device: str, live_until: float) -> dict:
         sim.load_state_dict(state)
         if cell_grid is not None:
             sim.solver.set_cell_grid(cell_grid)
-        for p in transplant:
-            obj, name = _resolve(sim.solver, p)
+        # arrays a step allocates lazily (the live run has them, a fresh one not yet) go in with every set: a
+        # fresh term that finds some of its arrays sized may skip allocating the rest
+        lazy = {p for p in before if not isinstance(getattr(*_resolve(sim, p), None), wp.array)}
+        for p in sorted(set(transplant) | lazy):
+            obj, name = _resolve(sim, p)
             arr = getattr(obj, name, None)
             if isinstance(arr, wp.array) and arr.shape == before[p].shape:
                 arr.assign(before[p])
