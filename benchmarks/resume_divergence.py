@@ -80,6 +80,15 @@ def _resolve(sim, path):
     return obj, parts[-1]
 
 
+def _present(sim, path):
+    """True: an array at ``path``; False: its holder is there, the array not (yet); None: no holder."""
+    try:
+        obj, name = _resolve(sim, path)
+    except (AttributeError, IndexError):
+        return None
+    return isinstance(getattr(obj, name, None), wp.array)
+
+
 def _after_step(sim) -> dict[str, np.ndarray]:
     sim.step()
     n = sim.fluid_count
@@ -153,8 +162,10 @@ def run(level: float, config_name: str, device: str, live_until: float) -> dict:
             sim.solver.set_cell_grid(cell_grid)
         # arrays a step allocates lazily (the live run has them, a fresh one not yet) go in with every set: a
         # fresh term that finds some of its arrays sized may skip allocating the rest
-        lazy = {p for p in before if not isinstance(getattr(*_resolve(sim, p), None), wp.array)}
+        lazy = {p for p in before if transplant and _present(sim, p) is False}
         for p in sorted(set(transplant) | lazy):
+            if _present(sim, p) is None:
+                continue  # its holder is not there (a HashGrid where the live run has a CellGrid)
             obj, name = _resolve(sim, p)
             arr = getattr(obj, name, None)
             if isinstance(arr, wp.array) and arr.shape == before[p].shape:
