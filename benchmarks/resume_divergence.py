@@ -89,6 +89,24 @@ def _present(sim, path):
     return isinstance(getattr(obj, name, None), wp.array)
 
 
+def _plain_values(sim) -> dict[str, str]:
+    """The non-array state a step can read: the model's SphParams fields, and the plain (number, string, bool)
+    attributes of the solver, its terms, its neighbour list and the step guard, as strings."""
+    out = {}
+    params = sim.model.params
+    for name in getattr(params, "_cls").vars:
+        v = getattr(params, name)
+        if not isinstance(v, wp.array):
+            out[f"params.{name}"] = repr(v)
+    holders = {"solver": sim.solver, "neighbors": sim.solver.neighbors, "guard": sim.guard, "sim": sim}
+    holders.update({f"terms[{i}]": t for i, t in enumerate(sim.solver.terms)})
+    for hname, h in holders.items():
+        for k, v in (vars(h).items() if h is not None else []):
+            if isinstance(v, (int, float, str, bool)) or v is None:
+                out[f"{hname}.{k}"] = repr(v)
+    return out
+
+
 def _after_step(sim) -> dict[str, np.ndarray]:
     sim.step()
     n = sim.fluid_count
@@ -153,6 +171,7 @@ def run(level: float, config_name: str, device: str, live_until: float) -> dict:
     live_arrays = simulation_arrays(live)
     before = {p: a.numpy().copy() for p, a in live_arrays.items()}
     live_dtypes = {p: a.dtype for p, a in live_arrays.items()}
+    live_plain_before = _plain_values(live)
     live_step = _after_step(live)
 
     def fresh(transplant=(), cell_grid=None):
@@ -174,6 +193,13 @@ def run(level: float, config_name: str, device: str, live_until: float) -> dict:
                 setattr(obj, name, wp.array(before[p], dtype=live_dtypes[p], device=device))
         return sim
 
+    probe_fresh = fresh(cell_grid=True)
+    live_plain, fresh_plain = live_plain_before, _plain_values(probe_fresh)
+    result["plain_values_differing"] = {
+        k: [live_plain.get(k), fresh_plain.get(k)]
+        for k in sorted(set(live_plain) | set(fresh_plain))
+        if live_plain.get(k) != fresh_plain.get(k)
+    }
     result["fresh_hashgrid_vs_live"] = _diff(_after_step(fresh(cell_grid=False)), live_step)
     result["fresh_cellgrid_vs_live"] = _diff(_after_step(fresh(cell_grid=True)), live_step)
     # 3. bisect the live arrays whose transplant makes the fresh step the live one
