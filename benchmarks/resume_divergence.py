@@ -94,14 +94,14 @@ def _plain_values(sim) -> dict[str, str]:
     attributes of the solver, its terms, its neighbour list and the step guard, as strings."""
     out = {}
     params = sim.model.params
-    for name in getattr(params, "_cls").vars:
+    for name in params._cls.vars:
         v = getattr(params, name)
         if not isinstance(v, wp.array):
             out[f"params.{name}"] = repr(v)
     holders = {"solver": sim.solver, "neighbors": sim.solver.neighbors, "guard": sim.guard, "sim": sim}
     holders.update({f"terms[{i}]": t for i, t in enumerate(sim.solver.terms)})
     for hname, h in holders.items():
-        for k, v in (vars(h).items() if h is not None else []):
+        for k, v in vars(h).items() if h is not None else []:
             if isinstance(v, (int, float, str, bool)) or v is None:
                 out[f"{hname}.{k}"] = repr(v)
     return out
