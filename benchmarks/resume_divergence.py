@@ -200,6 +200,8 @@ def run(level: float, config_name: str, device: str, live_until: float) -> dict:
         for k in sorted(set(live_plain) | set(fresh_plain))
         if live_plain.get(k) != fresh_plain.get(k)
     }
+    # round-off nondeterminism (atomic sums) would part two fresh runs of the same state as well
+    result["fresh_vs_fresh"] = _diff(_after_step(fresh(cell_grid=True)), _after_step(fresh(cell_grid=True)))
     result["fresh_hashgrid_vs_live"] = _diff(_after_step(fresh(cell_grid=False)), live_step)
     result["fresh_cellgrid_vs_live"] = _diff(_after_step(fresh(cell_grid=True)), live_step)
     # 3. bisect the live arrays whose transplant makes the fresh step the live one
