@@ -9,6 +9,8 @@ bit for bit the same. This script runs the frames live to ``--live-until`` D0/U,
    the same positions, row for row;
 2. takes one host step in the live run and in fresh runs loaded from its state (the HashGrid and the CellGrid list)
    and compares positions, velocities and pressures;
+   and, after that step, every array the live run and the fresh CellGrid run both hold (the step's scratch: where
+   in the step they part);
 3. if the live step is not matched, copies the live run's arrays (the solver's, both states', the model's; taken
    before its step) into a fresh run and bisects them: the smallest set whose transplant makes the fresh step
    equal the live one is the state a checkpoint misses (or a stale buffer the live run reads).
@@ -113,6 +115,21 @@ def _after_step(sim) -> dict[str, np.ndarray]:
     return {f: getattr(sim._state, f).numpy()[:n].copy() for f in FIELDS}
 
 
+def compare_arrays(live: dict[str, np.ndarray], other: dict[str, wp.array]) -> dict[str, dict]:
+    """Per array both runs hold with the same shape: how many entries differ and the largest |difference|."""
+    out = {}
+    for p in sorted(set(live) & set(other)):
+        a, b = live[p], other[p].numpy()
+        if a.shape != b.shape:
+            out[p] = {"shapes": [list(a.shape), list(b.shape)]}
+            continue
+        with np.errstate(invalid="ignore", over="ignore"):
+            d = np.abs(a.astype(np.float64) - b.astype(np.float64)).reshape(len(a), -1) if a.size else np.zeros((0, 1))
+        bad = ~(d == 0).all(axis=1) if len(d) else np.zeros(0, bool)
+        out[p] = {"rows_differing": int(bad.sum()), "max_abs": float(np.nanmax(d)) if d.size else 0.0}
+    return out
+
+
 def _diff(a: dict, b: dict) -> dict:
     out = {f: float(np.max(np.abs(a[f].astype(np.float64) - b[f]))) for f in FIELDS}
     out["bitwise"] = all(v == 0.0 for v in out.values())
@@ -173,6 +190,7 @@ def run(level: float, config_name: str, device: str, live_until: float) -> dict:
     live_dtypes = {p: a.dtype for p, a in live_arrays.items()}
     live_plain_before = _plain_values(live)
     live_step = _after_step(live)
+    live_after = {p: a.numpy().copy() for p, a in simulation_arrays(live).items()}
 
     def fresh(transplant=(), cell_grid=None):
         sim = impact_simulation(config, level, device)
@@ -203,7 +221,10 @@ def run(level: float, config_name: str, device: str, live_until: float) -> dict:
     # round-off nondeterminism (atomic sums) would part two fresh runs of the same state as well
     result["fresh_vs_fresh"] = _diff(_after_step(fresh(cell_grid=True)), _after_step(fresh(cell_grid=True)))
     result["fresh_hashgrid_vs_live"] = _diff(_after_step(fresh(cell_grid=False)), live_step)
-    result["fresh_cellgrid_vs_live"] = _diff(_after_step(fresh(cell_grid=True)), live_step)
+    twin = fresh(cell_grid=True)
+    result["fresh_cellgrid_vs_live"] = _diff(_after_step(twin), live_step)
+    # where in the step they part: every array both hold after it (scratch written by the step's passes)
+    result["arrays_after_the_step"] = compare_arrays(live_after, simulation_arrays(twin))
     # 3. bisect the live arrays whose transplant makes the fresh step the live one
     if not (result["fresh_hashgrid_vs_live"]["bitwise"] or result["fresh_cellgrid_vs_live"]["bitwise"]):
         cell = result["live_cell_grid"]
@@ -240,6 +261,8 @@ def main(argv=None) -> int:
     out = RESULTS / f"resume_divergence_{args.tag}.json"
     write_json(out, result)
     for k, v in result.items():
+        if k == "arrays_after_the_step":
+            v = {p: d for p, d in v.items() if d.get("rows_differing", 1)}
         if k not in ("candidates", "config"):
             print(f"{k}: {v}")
     print(f"wrote {out}")
