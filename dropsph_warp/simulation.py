@@ -180,8 +180,8 @@ class Simulation:
 
     def _host_step_first(self) -> bool:
         """Whether the next graph frame starts with a host step: the first one, the first after a checkpoint load,
-        and the first after the particle count changed (particles left the domain) run on the host, where the step
-        compiles, allocates what the graph replays and gives a changed count fresh (zeroed) scratch."""
+        and the first after the particle count changed (particles left the domain; ``_keep_fluid`` unprimes) run on
+        the host, where the step compiles and allocates what the graph replays (the terms' buffers for the count)."""
         if not self._graph_primed:
             return True
         return self.solver.allocated_for != self.fluid_count
@@ -275,9 +275,21 @@ class Simulation:
             "p": st.particle_pressure.numpy()[keep],
             "fs": st.particle_free_surface.numpy()[keep],
         }
+        # the survivors keep their lagged solver arrays (the previous pressure gradient, read by the wall rows and the
+        # truncation correction): before session 23 the next step reallocated them as zeros, a kick at the walls
+        # every frame that particles left
+        lagged = {
+            name: arr.numpy()[keep] if arr.shape[0] == len(keep) else None
+            for name, arr in self.solver.persistent_arrays().items()
+        }
         m.fluid_count = int(keep.sum())
         m.particle_ids = m.particle_ids[keep]
         m.params = make_params(self.spec, m.fluid_count)
+        self.solver._allocate(m.fluid_count)
+        for name, arr in self.solver.persistent_arrays().items():
+            if lagged.get(name) is not None:
+                arr.assign(lagged[name])
+        self._graph_primed = False  # the next graph frame starts with a host step (the terms' buffers, a capture)
         m.initial_fluid_x = fx
         m.initial_fluid_v = fields["v"]
         self._state = m.state()

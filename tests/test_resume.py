@@ -170,3 +170,26 @@ def test_resume_on_cuda_matches_within_tolerance(cuda_device, tmp_path):
         assert err < 1e-3
     else:  # a particle at the domain boundary may leave in one run and not the other
         assert abs(resumed.fluid_count - ref.fluid_count) <= 2
+
+
+def test_particles_that_stay_keep_their_lagged_pressure_gradient_when_others_leave():
+    """Removing particles compacts the solver's lagged arrays (the previous pressure gradient the wall rows and the
+    truncation correction read) with the particles: until session 23 the next step reallocated them as zeros, a
+    kick at the walls in every frame that particles left. A checkpoint taken right after the removal carries them."""
+    sim = _sim()
+    for _ in range(3):
+        sim.step()
+    n = sim.fluid_count
+    before = sim.solver.grad_p.numpy().copy()
+    assert np.abs(before).max() > 0
+    keep = np.ones(n, dtype=bool)
+    keep[[0, 5, n - 1]] = False
+    ids = sim.ids()[keep]
+    sim._keep_fluid(keep)
+    assert sim.fluid_count == n - 3 and sim.solver.allocated_for == n - 3
+    assert np.array_equal(sim.solver.grad_p.numpy(), before[keep])
+    assert np.array_equal(sim.ids(), ids)
+    st = sim.state_dict()
+    assert np.array_equal(st["solver_grad_p"], before[keep]) and st["solver_allocated_for"] == n - 3
+    info = sim.step()
+    assert np.isfinite(sim.positions()).all() and info.dt > 0
