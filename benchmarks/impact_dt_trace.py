@@ -53,6 +53,29 @@ COLUMNS = [
 ]
 
 
+FRAME_D0_U = 0.05  # frame length in D0/U
+
+
+def run_header(what: str, config, level: float, device: str) -> dict:
+    """The fields every impact study's JSON starts with: what, the configuration, R/dx, device, card, Warp."""
+    import warp as wp
+
+    return {
+        "what": what,
+        "config": config.to_dict(),
+        "r_over_dx": level,
+        "device": device,
+        "card": device_name(device),
+        "warp": wp.__version__,
+    }
+
+
+def advance_frames(sim, until: float, t_unit: float) -> None:
+    """The trace's frames of ``FRAME_D0_U`` to ``until`` D0/U (``t_unit`` = D0/U [s]), in this process."""
+    while sim.time < until * t_unit - 1e-12:
+        sim.advance(FRAME_D0_U * t_unit)
+
+
 def trace(
     config_name: str,
     level: float,
@@ -77,14 +100,10 @@ def trace(
     dx = 0.5 * IMPACT_D0 / level
     t_unit = IMPACT_D0 / prm["U"]
     sim = impact_simulation(config, level, device)
+    what = "the frontier impact's time step and its limits, frame by frame (benchmarks/impact_dt_trace.py)"
     result = {
-        "what": "the frontier impact's time step and its limits, frame by frame (benchmarks/impact_dt_trace.py)",
-        "config": config.to_dict(),
-        "r_over_dx": level,
+        **run_header(what, config, level, device),
         "until_D0_U": until,
-        "device": device,
-        "card": device_name(device),
-        "warp": wp.__version__,
         "U": prm["U"],
         "D0": IMPACT_D0,
         "frames": [],
@@ -100,7 +119,7 @@ def trace(
     iterations_before = sim.ppe_iterations_total
     while sim.time < until * t_unit - 1e-12 and time.perf_counter() - t_wall < budget:
         t0, steps0 = sim.time, sim.steps
-        sim.advance(0.05 * t_unit)
+        sim.advance(FRAME_D0_U * t_unit)
         wp.synchronize_device(device)
         steps = sim.steps - steps0
         speed_frame = sim.last_step.max_speed if sim.last_step is not None else 0.0

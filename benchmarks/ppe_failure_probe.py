@@ -29,10 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import RESULTS, device_name, write_json
+from benchmarks.common import RESULTS, write_json
 from benchmarks.frontier.cases import IMPACT_D0, impact_parameters, impact_simulation
 from benchmarks.frontier.sweep import GRAPH
-from benchmarks.impact_dt_trace import CONFIGS
+from benchmarks.impact_dt_trace import CONFIGS, advance_frames, run_header
 from dropsph_warp.errors import InputError
 
 TOP_ROWS = 12  # rows reported by final residual
@@ -109,7 +109,6 @@ def probe(
     out_checkpoint,
     live_until: float | None = None,
 ) -> dict:
-    import warp as wp
 
     from dropsph_warp.checkpoint import load_checkpoint, save_checkpoint
     from dropsph_warp.ppe_islands import find_ppe_islands
@@ -122,15 +121,10 @@ def probe(
     if live_until is None:
         sim.load_state_dict(load_checkpoint(checkpoint, sim.spec))
     else:  # the trace's own frames (graph form on a GPU), in this process: no checkpoint round trip
-        while sim.time < live_until * t_unit - 1e-12:
-            sim.advance(0.05 * t_unit)
+        advance_frames(sim, live_until, t_unit)
+    what = "the first unconverged PPE after a checkpoint of the frontier impact (benchmarks/ppe_failure_probe.py)"
     result = {
-        "what": "the first unconverged PPE after a checkpoint of the frontier impact (benchmarks/ppe_failure_probe.py)",
-        "config": config.to_dict(),
-        "r_over_dx": level,
-        "device": device,
-        "card": device_name(device),
-        "warp": wp.__version__,
+        **run_header(what, config, level, device),
         "start_t_over_D0_U": sim.time / t_unit,
         "steps": [],
     }

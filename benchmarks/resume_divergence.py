@@ -28,10 +28,10 @@ import time
 import numpy as np
 import warp as wp
 
-from benchmarks.common import RESULTS, device_name, write_json
+from benchmarks.common import RESULTS, write_json
 from benchmarks.frontier.cases import IMPACT_D0, impact_parameters, impact_simulation
 from benchmarks.frontier.sweep import GRAPH
-from benchmarks.impact_dt_trace import CONFIGS
+from benchmarks.impact_dt_trace import CONFIGS, advance_frames, run_header
 
 FIELDS = ("particle_x", "particle_v", "particle_pressure")
 
@@ -143,15 +143,9 @@ def run(level: float, config_name: str, device: str, live_until: float) -> dict:
     t_unit = IMPACT_D0 / impact_parameters()["U"]
     live = impact_simulation(config, level, device)
     t0 = time.perf_counter()
-    while live.time < live_until * t_unit - 1e-12:
-        live.advance(0.05 * t_unit)
+    advance_frames(live, live_until, t_unit)
     result = {
-        "what": "live against resumed next step (benchmarks/resume_divergence.py)",
-        "config": config.to_dict(),
-        "r_over_dx": level,
-        "device": device,
-        "card": device_name(device),
-        "warp": wp.__version__,
+        **run_header("live against resumed next step (benchmarks/resume_divergence.py)", config, level, device),
         "t_over_D0_U": live.time / t_unit,
         "live_frames_s": time.perf_counter() - t0,
         "graph_mode": getattr(live.solver, "graph_mode", None),
