@@ -190,7 +190,7 @@ def test_neighbor_overflow_is_flagged_and_safe():
 
 
 @pytest.mark.parametrize("solver", ["cg", "jacobi"])
-def test_same_steps_as_engine_before_speed_work(solver, monkeypatch):
+def test_same_steps_as_engine_before_speed_work(solver):
     """Six adaptive steps of the default scene match the engine before the speed work (main at f316f07,
     generated there on this project's 2-core Xeon CPU; bit for bit on it, 1e-6 dx allowed for another CPU's
     floating-point contraction). Regenerate only when the physics of these passes changes on purpose: it
@@ -198,11 +198,6 @@ def test_same_steps_as_engine_before_speed_work(solver, monkeypatch):
     along that wall (0 on the floor) instead of |g| (CG: 5.9e-4 dx and 8e-4 of p from f316f07's; Jacobi
     unchanged), so ``engine_floor_cap_steps.npz`` is f316f07's six steps with that change only (the speed
     paths reproduced ``engine_f316f07_steps.npz``, in the history before this change, bit for bit)."""
-    import dropsph_warp.guards as guards
-
-    # the reference's step guard rejected every PPE above its tolerance (the 30-sweep Jacobi's first steps were
-    # retried down to 1/16 dt); since session 23 a PPE within 10x its tolerance is accepted: compare like for like
-    monkeypatch.setattr(guards, "PPE_REJECT_FACTOR", 1.0)
     ref = np.load(DATA / "engine_floor_cap_steps.npz")
     extra = [] if solver == "cg" else ['numerics.pressure_solver="jacobi"', "numerics.pressure_max_iterations=30"]
     # h/dx 2.5: the default scene's when the reference was recorded (3.0 since session 21)
