@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .guards import BACKOFF, MAX_STEP_DISPLACEMENT, PPE_REJECT_FACTOR, RECOVERY, nonfinite_message
+from .guards import BACKOFF, MAX_STEP_DISPLACEMENT, RECOVERY, nonfinite_message
 from .kernels import density as dk
 from .kernels import free_surface as fk
 from .kernels import guards as gk
@@ -121,7 +121,7 @@ class FrameGraphSolver:
         gp.recovery = RECOVERY
         gp.max_displacement = MAX_STEP_DISPLACEMENT * self.spec.numerics.particle_spacing
         residual, tolerance = self._ppe_check()
-        gp.tolerance = PPE_REJECT_FACTOR * tolerance  # the host guard's threshold (guards.py)
+        gp.tolerance = tolerance
         gp.has_residual = int(residual is not None)
         return gp
 

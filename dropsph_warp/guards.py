@@ -1,7 +1,6 @@
 """Step guard: reject a step whose result is unusable and retry it from the untouched input at a smaller dt.
 
-A step is rejected when its PPE stopped above ``PPE_REJECT_FACTOR`` times its tolerance, when its output holds
-non-finite positions, velocities
+A step is rejected when its PPE did not converge, when its output holds non-finite positions, velocities
 (|u| beyond float32 included), densities or pressures, or when the output velocity jumps: max |u_out| dt
 > ``MAX_STEP_DISPLACEMENT`` dx (a particle would cross more than one spacing in the step, 4x the default
 CFL number of 0.25). A rejected step is retried from the same input state (the solver only reads
@@ -11,12 +10,6 @@ reduced scale for the next steps and lets it grow back by ``RECOVERY`` per accep
 retries are used up, a step with non-finite output stops the run
 (:class:`~dropsph_warp.frame_graph.SimulationError` naming the particles); an unconverged PPE or a jump is
 accepted and counted.
-
-A PPE that stops between its tolerance and ``PPE_REJECT_FACTOR`` times it is accepted as it is: a CG stall
-there is a property of the particle configuration, not of dt, so backing dt off does not make it converge (session
-23: the frontier impact at R/dx 32 stalled at 1.6e-4 against 1e-4 after 500 iterations from 1.15 D0/U, and the
-retries held its dt at 0.45 us, a twelfth of the capillary limit, for the rest of the run), while a tolerance of
-1e-3 gives the frontier's errors to three digits (``frontier_gpu-s23-tol``).
 
 The policy lives here, outside the kernels; ``numerics.step_retries = 0`` switches it off (no check
 kernel, no copies: the non-finite check at the start of the next step, and the domain check at the end
@@ -35,7 +28,6 @@ from .kernels import guards as gk
 BACKOFF = 0.5  # dt factor per retry
 RECOVERY = 1.25  # growth of the dt scale per accepted step, back up to 1
 MAX_STEP_DISPLACEMENT = 1.0  # [dx] largest max|u_out| dt accepted
-PPE_REJECT_FACTOR = 10.0  # a PPE residual above this x the tolerance rejects the step
 REASONS = ("ppe_not_converged", "non_finite", "velocity_jump")
 
 
@@ -113,14 +105,11 @@ class StepGuard:
         speed = float(self._max_speed.numpy()[0])
         if int(self._nonfinite.numpy()[0]) > 0:
             return "non_finite", speed
-        if not info.ppe_converged and not info.ppe_residual <= PPE_REJECT_FACTOR * self._tolerance():
+        if not info.ppe_converged:
             return "ppe_not_converged", speed
         if speed * info.dt > MAX_STEP_DISPLACEMENT * self.model.spec.numerics.particle_spacing:
             return "velocity_jump", speed
         return None, speed
-
-    def _tolerance(self) -> float:
-        return float(self.model.spec.numerics.pressure_tolerance)
 
     def reject(self, reason: str) -> None:
         self.counters.rejected[reason] += 1

@@ -37,7 +37,7 @@ class GuardParams:
     backoff: wp.float64  # dt factor per retry
     recovery: wp.float64  # growth of the dt scale per accepted step, back up to 1
     max_displacement: wp.float64  # largest accepted max|u_out| dt [m]
-    tolerance: wp.float64  # PPE relative residual above which the step is rejected (PPE_REJECT_FACTOR x the solver's)
+    tolerance: wp.float64  # PPE relative residual above which a solve did not converge
     has_residual: int  # 1: ppe_residual holds this step's final relative residual (a converging PPE solve)
 
 

@@ -96,10 +96,9 @@ def _assert_same_guarded_run(host, graph):
 
 def test_frame_graph_retries_an_unconverged_ppe_as_the_host_guard_does():
     """In a frame graph the guard's decisions run on the device (kernels/guards.py guard_decide): a rejected
-    attempt is not committed and the step is redone at half dt. With the PPE held to 6 CG iterations steps of the
-    first two frames stop above 10x the tolerance and are retried; the graph takes the host guard's steps bit for
-    bit."""
-    host, graph = (_guarded("numerics.pressure_max_iterations=6", graph=g) for g in (False, True))
+    attempt is not committed and the step is redone at half dt. With the PPE held to 8 CG iterations one step of
+    the first two frames misses the tolerance and is retried; the graph takes the host guard's steps bit for bit."""
+    host, graph = (_guarded("numerics.pressure_max_iterations=8", graph=g) for g in (False, True))
     for sim in (host, graph):
         sim.step()  # the graph's first step runs on the host anyway (it compiles and allocates)
     assert graph.guard.counters.retries == 0  # so the retry below happens inside the graph
@@ -107,25 +106,6 @@ def test_frame_graph_retries_an_unconverged_ppe_as_the_host_guard_does():
         sim.advance_frame()
         sim.advance_frame()
     assert host.guard.counters.rejected["ppe_not_converged"] >= 1
-    _assert_same_guarded_run(host, graph)
-
-
-def test_a_ppe_stopping_within_ten_times_its_tolerance_is_accepted_without_backing_off():
-    """A CG stall between the tolerance and PPE_REJECT_FACTOR x it is not a dt problem: the step is kept as it is
-    (session 23's R/dx 32 impact had its dt held at a twelfth of its limit by such retries). With 8 CG iterations
-    some steps stop above the 1e-4 tolerance but below 1e-3: no retry, the same steps in a frame graph."""
-    from dropsph_warp.guards import PPE_REJECT_FACTOR
-
-    host, graph = (_guarded("numerics.pressure_max_iterations=8", graph=g) for g in (False, True))
-    missed = []
-    host.step()
-    graph.step()
-    for _ in range(2):
-        host.advance_frame(callback=lambda sim, info: missed.append(info.ppe_residual))
-        graph.advance_frame()
-    tol = host.spec.numerics.pressure_tolerance
-    assert any(tol < r <= PPE_REJECT_FACTOR * tol for r in missed)  # the case this test is about happened
-    assert host.guard.counters.retries == 0
     _assert_same_guarded_run(host, graph)
 
 
@@ -332,7 +312,7 @@ def test_non_finite_output_stops_a_frame_graph_as_the_host_guard(graph):
 def test_guarded_frame_graph_without_a_graph_steps_on_the_host():
     """Where no graph can be made (run_frame's "eager" mode) a guarded frame is handed back to the host loop,
     which applies the guard as always: the same steps as a host-driven run."""
-    host, graph = (_guarded("numerics.pressure_max_iterations=6", graph=g) for g in (False, True))
+    host, graph = (_guarded("numerics.pressure_max_iterations=8", graph=g) for g in (False, True))
     graph.solver.graph_mode = "eager"
     for sim in (host, graph):
         sim.advance_frame()
