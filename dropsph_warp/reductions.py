@@ -46,9 +46,13 @@ class DeviceScan:
             block_dim=rk.REDUCE_BLOCK, device=d,
         )  # fmt: skip
         wp.launch_tiled(
-            rk.scan_tile_totals, dim=1, inputs=[self.tile_totals, tiles], outputs=[self.tile_offsets],
-            block_dim=rk.REDUCE_BLOCK, device=d,
-        )  # fmt: skip
+            rk.scan_tile_totals,
+            dim=1,
+            inputs=[self.tile_totals[:tiles], tiles],
+            outputs=[self.tile_offsets],
+            block_dim=rk.REDUCE_BLOCK,
+            device=d,
+        )  # fmt: skip (this call's tile totals only, as in DeviceDot)
         wp.launch(rk.add_tile_offsets, dim=n, inputs=[self.scanned, self.tile_offsets], outputs=[out], device=d)
 
 
@@ -75,9 +79,15 @@ class DeviceDot:
         wp.launch_tiled(
             rk.dot_tiles, dim=tiles, inputs=[a, b], outputs=[self.tile_sums], block_dim=rk.REDUCE_BLOCK, device=d
         )
+        # the sum reads REDUCE_TILE tile sums at a time: give it only this call's (a view of ``tiles``, read as zero
+        # past its end). The whole buffer holds a longer call's sums past ``tiles`` once n has shrunk (particles left
+        # the domain), and until session 23 they were added in: every CG inner product after the frontier impact's
+        # R/dx 32 run dropped from 135 to 134 tiles at 1.15 D0/U carried a stale term, its residual stalled at
+        # 1.6e-4 and the step guard's retries held dt at a twelfth of its limit for the rest of the run
         wp.launch_tiled(
-            rk.sum_tiles, dim=1, inputs=[self.tile_sums, tiles], outputs=[out], block_dim=rk.REDUCE_BLOCK, device=d
-        )
+            rk.sum_tiles, dim=1, inputs=[self.tile_sums[:tiles], tiles], outputs=[out], block_dim=rk.REDUCE_BLOCK,
+            device=d,
+        )  # fmt: skip
 
 
 class HostScan:
