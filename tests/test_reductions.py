@@ -54,3 +54,30 @@ def test_device_dot_and_scan_after_the_arrays_shrank():
         scanned = wp.full(n, -1, dtype=wp.int32, device="cpu")
         scan.exclusive(wp.array(values, dtype=wp.int32, device="cpu"), scanned)
         np.testing.assert_array_equal(scanned.numpy(), np.concatenate([[0], np.cumsum(values)[:-1]]).astype(np.int32))
+
+
+def test_cg_with_the_gpu_dot_after_particles_left_matches_the_host_dot():
+    """The engine's CG with the GPU's dot product (run on the CPU device) through a removal that drops the tile
+    count (2176 -> 1876 fluid particles: 3 -> 2 tiles): the same iterations and residuals as with the host's
+    ``array_inner``, positions within 1e-4 dx. With the stale tile sum (before session 23) the first solve after
+    the removal hit the 500-iteration cap at a relative residual of 1.3e-3 and the positions parted by 1.2 dx."""
+    from benchmarks.frontier.cases import IMPACT_D0, impact_simulation
+    from benchmarks.frontier.sweep import GRAPH
+
+    runs = []
+    for gpu_dot in (False, True):
+        sim = impact_simulation(GRAPH, 8, "cpu")
+        if gpu_dot:
+            dots = sim.solver.pressure_solver.dots
+            dots.into, dots.cpu = DeviceDot("cpu"), False
+        for _ in range(30):
+            sim.step()
+        keep = np.ones(sim.fluid_count, dtype=bool)
+        keep[-300:] = False
+        sim._keep_fluid(keep)
+        infos = [sim.step() for _ in range(3)]
+        runs.append((sim.positions(), [i.ppe_iterations for i in infos], [i.ppe_residual for i in infos]))
+    (x_host, it_host, res_host), (x_gpu, it_gpu, res_gpu) = runs
+    assert it_gpu == it_host and max(it_gpu) < 100
+    np.testing.assert_allclose(res_gpu, res_host, rtol=1e-3)
+    assert np.abs(x_gpu - x_host).max() <= 1e-4 * (0.5 * IMPACT_D0 / 8)
