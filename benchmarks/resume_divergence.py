@@ -37,8 +37,9 @@ FIELDS = ("particle_x", "particle_v", "particle_pressure")
 
 
 def solver_arrays(solver) -> dict[str, wp.array]:
-    """Every wp.array the solver holds (its own, its terms', its neighbour list's and grid's, its PPE solver's
-    workspace), by dotted path."""
+    """Every wp.array the solver holds (its own, its terms', and those of the engine's helper objects it holds: the
+    neighbour list and grid, the PPE solver, its workspace and dot product, the scans), by dotted path. (Before
+    session 23 it walked a fixed list of names and missed the GPU dot's tile sums, where the divergence was.)"""
     found: dict[str, wp.array] = {}
 
     def walk(obj, path, depth):
@@ -52,8 +53,8 @@ def solver_arrays(solver) -> dict[str, wp.array]:
             elif isinstance(v, list) and k == "terms":
                 for i, t in enumerate(v):
                     walk(t, f"{p}[{i}]", depth + 1)
-            elif k in ("neighbors", "grid", "pressure_solver", "ws", "dots", "_scan") and not isinstance(v, wp.array):
-                walk(v, p, depth + 1)
+            elif k != "model" and type(v).__module__.startswith("dropsph_warp") and hasattr(v, "__dict__"):
+                walk(v, p, depth + 1)  # the engine's own helpers: lists, grids, PPE solver, its dot (tile sums), scans
 
     walk(solver, "", 0)
     return found
