@@ -3,7 +3,9 @@
 Session 23's H100 trace of the frontier impact at R/dx 32 (``impact_dt_trace_gpu-s23t-r32``) showed the collapse
 of session 21: from 1.15 to 1.2 D0/U the step guard rejects ~150 steps a frame for an unconverged PPE, the dt
 falls from 5.2 us to 0.45 us and stays there, while the mean CG iterations stay ~30 (so the failing solves stop
-early: a CG breakdown, not the 2000-iteration cap). This script resumes a checkpoint of ``impact_dt_trace.py``,
+early). (What it found: a stall at the 500-iteration cap with residual 1.6e-4 and no singular block; the cause was the
+GPU dot product's stale tile sums after particles left, fixed in dropsph_warp/reductions.py.) This script resumes a
+checkpoint of ``impact_dt_trace.py`` (or ``--live-until``: runs the trace's frames in-process),
 steps it on the host one step at a time (``--max-steps``), and at the first step whose first attempt did not
 converge it
 

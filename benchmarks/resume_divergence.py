@@ -3,7 +3,9 @@
 Session 23 on an H200: after the frontier impact's frames to 1.15 D0/U (R/dx 32, graph form), one host step of the
 live simulation and one of a new Simulation loaded with its ``state_dict()`` differed by 0.2 dx in position and
 8.7 kPa in pressure, and only the live run went on to the PPE stall that collapses its dt; on the CPU the two are
-bit for bit the same. This script runs the frames live to ``--live-until`` D0/U, then
+bit for bit the same. (The cause, found afterwards: the GPU dot product's buffer of tile sums, which kept a longer
+call's sums past the current tile count once particles had left and added them in; fixed in dropsph_warp/reductions.py.
+The walk below now reaches that buffer.) This script runs the frames live to ``--live-until`` D0/U, then
 
 1. compares the live neighbour list (the CellGrid a CUDA frame loop switches to) with a fresh HashGrid list built on
    the same positions, row for row;
