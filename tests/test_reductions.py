@@ -38,21 +38,25 @@ def test_device_dot_equals_numpy(n):
     assert abs(float(out.numpy()[0]) - want) <= 1e-6 * max(1.0, float(np.abs(x * y).sum()))
 
 
-def test_device_dot_and_scan_after_the_arrays_shrank():
+DEVICES = ["cpu"] + (["cuda:0"] if wp.is_cuda_available() else [])  # the GPU the fix is for, where there is one
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_device_dot_and_scan_after_the_arrays_shrank(device):
     """The buffers keep a longer call's tile sums / totals past this call's tiles once n shrinks (particles left the
     domain); only this call's may enter the result. Until session 23 the dot added them in: the frontier impact at
     R/dx 32 fell from 135 to 134 tiles at 1.15 D0/U and every CG inner product carried the stale term after."""
     rng = np.random.default_rng(7)
-    dot, scan = DeviceDot("cpu"), DeviceScan("cpu")
-    out = wp.zeros(1, dtype=float, device="cpu")
+    dot, scan = DeviceDot(device), DeviceScan(device)
+    out = wp.zeros(1, dtype=float, device=device)
     for n in (3 * REDUCE_TILE + 5, 2 * REDUCE_TILE + 3, REDUCE_TILE + 500, 700):
         x, y = rng.normal(size=n).astype(np.float32), rng.normal(size=n).astype(np.float32)
-        dot(wp.array(x, dtype=float, device="cpu"), wp.array(y, dtype=float, device="cpu"), out)
+        dot(wp.array(x, dtype=float, device=device), wp.array(y, dtype=float, device=device), out)
         want = float(np.dot(x.astype(np.float64), y.astype(np.float64)))
         assert abs(float(out.numpy()[0]) - want) <= 1e-6 * max(1.0, float(np.abs(x * y).sum())), n
         values = rng.integers(0, 90, size=n).astype(np.int32)
-        scanned = wp.full(n, -1, dtype=wp.int32, device="cpu")
-        scan.exclusive(wp.array(values, dtype=wp.int32, device="cpu"), scanned)
+        scanned = wp.full(n, -1, dtype=wp.int32, device=device)
+        scan.exclusive(wp.array(values, dtype=wp.int32, device=device), scanned)
         np.testing.assert_array_equal(scanned.numpy(), np.concatenate([[0], np.cumsum(values)[:-1]]).astype(np.int32))
 
 
