@@ -25,6 +25,9 @@
 #             it: the first unconverged PPE taken apart, the state before it as $out/ppe_probe_${TAG}-before.npz, and
 #             the trace resumed from the checkpoint to $PROBE_UNTIL (1.3) D0/U; run it without PACK (the checkpoints
 #             are ~8 MB each: one tgz of both could pass the 16 MiB a returned file may have)
+#   dot-check the fix of session 23 (the GPU dot's stale tile sums after removals) on the card: the R/dx $TRACE_RES (32)
+#             impact's live run against the same state resumed at 1.15 D0/U (benchmarks/resume_divergence.py: now
+#             bit for bit, as on the CPU), then its dt trace to $DOT_UNTIL (1.6) D0/U (no collapse after 1.15)
 #   impact    3D impact beta_max (issue 3) at We 30 / 100 / 200, ghost-filled free surface, Morris walls, theta = 90
 #             deg by wall images, R/dx in $IMP_RES (default "24 32"); each run's row is written as it ends
 #   wetting3d 3D sessile table (issue 3, within 3 deg on a GPU) at R0/dx in $WET_RES (default 12), with the
@@ -118,6 +121,13 @@ for part in "$@"; do
       timeout "$part_t" python3 -m benchmarks.impact_dt_trace --device cuda:0 --r-over-dx "$res" \
         --until "${PROBE_UNTIL:-1.3}" --checkpoint "$ck.resume.npz" --resume --tag "${tag}-r${res}-resumed" >>"$log" 2>&1
       rm -f "$ck.resume.npz" ;;
+    dot-check)
+      from_source
+      res=${TRACE_RES:-32}
+      timeout $((part_t / 2)) python3 -m benchmarks.resume_divergence --device cuda:0 --r-over-dx "$res" \
+        --live-until 1.15 --tag "${tag}-r${res}" >>"$log" 2>&1
+      timeout $((part_t / 2)) python3 -m benchmarks.impact_dt_trace --device cuda:0 --r-over-dx "$res" \
+        --until "${DOT_UNTIL:-1.6}" --budget $((part_t / 2 - 30)) --tag "${tag}-r${res}-dotfix" >>"$log" 2>&1 ;;
     impact)
       from_source
       timeout "$part_t" python3 -m benchmarks.validate_impact --device cuda:0 --r-over-dx ${IMP_RES:-24 32} \
