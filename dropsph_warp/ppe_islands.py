@@ -7,7 +7,7 @@ the matrix (their mirrored pressure goes to the right-hand side). So each connec
 (linked through interior-interior pairs) is a graph Laplacian block that is positive definite if and only if one of
 its particles has a surface neighbour; a set with none (an *island*) is singular, and an interior particle with no
 fluid neighbour at all is a zero row. CG cannot converge on such a system unless its right-hand side happens to be
-consistent, and it breaks down (d.Ad <= 0 in float32) within a few iterations.
+consistent.
 
 This module finds those sets on the host from positions and surface flags (numpy and scipy; a diagnostic, not a
 step kernel): :func:`find_ppe_islands`.
@@ -48,7 +48,8 @@ class PpeIslands:
 
 def find_ppe_islands(fluid_x: np.ndarray, free_surface: np.ndarray, support: float) -> PpeIslands:
     """The islands of the PPE of ``fluid_x`` [m] (N, 2 or 3) with surface flags ``free_surface`` (N,) and kernel
-    support ``support`` [m] (pairs closer than this couple). Raises ValueError on mismatched or empty inputs."""
+    support ``support`` [m] (pairs closer than this couple). Raises ValueError on mismatched shapes or a support
+    that is not > 0."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
@@ -76,7 +77,7 @@ def find_ppe_islands(fluid_x: np.ndarray, free_surface: np.ndarray, support: flo
     anchored = np.unique(np.concatenate([comp[i[anchored_pair]], comp[j[anchored_pair_rev]]]))
     interior_comps = np.unique(comp[interior])
     islands = np.setdiff1d(interior_comps, anchored)
-    sizes = np.array([int(np.count_nonzero(labels == c)) for c in islands], dtype=np.int64)
+    sizes = np.bincount(comp[interior], minlength=int(comp.max()) + 1 if n else 0)[islands].astype(np.int64)
     return PpeIslands(
         labels=labels,
         island_ids=islands,

@@ -45,14 +45,11 @@ class DeviceScan:
             rk.scan_tiles, dim=tiles, inputs=[values], outputs=[self.scanned, self.tile_totals],
             block_dim=rk.REDUCE_BLOCK, device=d,
         )  # fmt: skip
+        # this call's tile totals only (a view; see DeviceDot.__call__)
         wp.launch_tiled(
-            rk.scan_tile_totals,
-            dim=1,
-            inputs=[self.tile_totals[:tiles], tiles],
-            outputs=[self.tile_offsets],
-            block_dim=rk.REDUCE_BLOCK,
-            device=d,
-        )  # fmt: skip (this call's tile totals only, as in DeviceDot)
+            rk.scan_tile_totals, dim=1, inputs=[self.tile_totals[:tiles], tiles], outputs=[self.tile_offsets],
+            block_dim=rk.REDUCE_BLOCK, device=d,
+        )  # fmt: skip
         wp.launch(rk.add_tile_offsets, dim=n, inputs=[self.scanned, self.tile_offsets], outputs=[out], device=d)
 
 

@@ -180,11 +180,10 @@ class Simulation:
 
     def _host_step_first(self) -> bool:
         """Whether the next graph frame starts with a host step: the first one, the first after a checkpoint load,
-        and the first after the particle count changed (particles left the domain; ``_keep_fluid`` unprimes) run on
-        the host, where the step compiles and allocates what the graph replays (the terms' buffers for the count)."""
-        if not self._graph_primed:
-            return True
-        return self.solver.allocated_for != self.fluid_count
+        and the first after the particle count changed (particles left the domain) run on the host, where the step
+        compiles and allocates what the graph replays (the terms' buffers for the count). Construction,
+        ``load_state_dict`` and ``_keep_fluid`` unprime."""
+        return not self._graph_primed
 
     def _advance_graph(self, target: float, callback) -> int:
         """The whole way to ``target`` on the device (state stays in ``self._state``), the step guard applied
