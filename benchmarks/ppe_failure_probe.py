@@ -35,6 +35,7 @@ from benchmarks.common import RESULTS, write_json
 from benchmarks.frontier.cases import IMPACT_D0, impact_parameters, impact_simulation
 from benchmarks.frontier.sweep import GRAPH
 from benchmarks.impact_dt_trace import CONFIGS, advance_frames, run_header
+from benchmarks.resume_divergence import compare_one_step
 from dropsph_warp.errors import InputError
 
 TOP_ROWS = 12  # rows reported by final residual
@@ -83,22 +84,6 @@ def row_report(sim, rows: np.ndarray, residual: np.ndarray, islands, dx: float) 
                 "island_size": int(np.count_nonzero(islands.labels == islands.labels[i])) if islands.mask[i] else 0,
             }
         )
-    return out
-
-
-def compare_one_step(sim, fresh) -> dict:
-    """Load ``sim``'s state into ``fresh`` (a new Simulation of the scene), take one host step in both and compare
-    the results: a resumed run goes on exactly where these agree bit for bit. Max |difference| per array."""
-    fresh.load_state_dict(sim.state_dict())
-    out = {}
-    for s in (sim, fresh):
-        s.step()
-    n = sim.fluid_count
-    for name in ("particle_x", "particle_v", "particle_density", "particle_pressure", "particle_free_surface"):
-        a = getattr(sim._state, name).numpy()[:n].astype(np.float64)
-        b = getattr(fresh._state, name).numpy()[:n].astype(np.float64)
-        out[name] = float(np.max(np.abs(a - b))) if a.shape == b.shape else math.inf
-    out["bitwise"] = all(v == 0.0 for v in out.values())
     return out
 
 

@@ -35,7 +35,7 @@ from benchmarks.frontier.cases import IMPACT_D0, impact_parameters, impact_simul
 from benchmarks.frontier.sweep import GRAPH
 from benchmarks.impact_dt_trace import CONFIGS, advance_frames, run_header
 
-FIELDS = ("particle_x", "particle_v", "particle_pressure")
+FIELDS = ("particle_x", "particle_v", "particle_density", "particle_pressure", "particle_free_surface")
 
 
 def solver_arrays(solver) -> dict[str, wp.array]:
@@ -131,6 +131,13 @@ def compare_arrays(live: dict[str, np.ndarray], other: dict[str, wp.array]) -> d
         bad = ~(d == 0).all(axis=1) if len(d) else np.zeros(0, bool)
         out[p] = {"rows_differing": int(bad.sum()), "max_abs": float(np.nanmax(d)) if d.size else 0.0}
     return out
+
+
+def compare_one_step(sim, fresh) -> dict:
+    """Load ``sim``'s state into ``fresh`` (a new Simulation of the scene), take one host step in both and compare:
+    max |difference| per field and whether all agree bit for bit (a resumed run goes on exactly where they do)."""
+    fresh.load_state_dict(sim.state_dict())
+    return _diff(_after_step(fresh), _after_step(sim))
 
 
 def _diff(a: dict, b: dict) -> dict:
