@@ -18,6 +18,9 @@
 #   frontier-fine  the impact case at R/dx 32, ISPH and WCSPH in graph form, with the run-health fields
 #             (max speed / U, smallest frame-mean dt, pieces at the maximum): session 21's ISPH run there took 12244
 #             steps (24x R/dx 24's) and 429 s; merged likewise
+#   frontier-impact  the impact case at every level ($IMPACT_LEVELS, default "8 12 16 24 32") with CG 1e-4 and 1e-3 and
+#             WCSPH, all in graph form, on one card: session 23's two fixes (the GPU dot, the lagged gradient after
+#             removals) touch every ISPH impact run that lost particles; merged likewise
 #   dt-trace  the frontier impact's dt against its limits and the guard, frame by frame, at R/dx $TRACE_RES (default
 #             32) to 2.2 D0/U (benchmarks/impact_dt_trace.py; session 21's R/dx 32 dt collapse, undiagnosed)
 #   ppe-probe the frontier impact at R/dx $TRACE_RES (32) traced to $PROBE_AT D0/U (default 1.15: session 23's H100
@@ -67,7 +70,7 @@ from_source() {
 # frontier-fine have written, as frontier_${tag}-merged (the analysis compares times within one card only)
 merge_frontier() {
   local parts=(benchmarks/results/frontier_gpu-s21-merged.json)
-  for f in benchmarks/results/frontier_"${tag}"-{tol,tol24,fine}.json; do
+  for f in benchmarks/results/frontier_"${tag}"-{tol,tol24,fine,impact}.json; do
     [ ! -f "$f" ] || parts+=("$f")
   done
   python3 -m benchmarks.frontier --merge "${parts[@]}" --tag "${tag}-merged"
@@ -163,6 +166,12 @@ for part in "$@"; do
       from_source
       timeout "$part_t" python3 -m benchmarks.frontier --device cuda --cases impact --levels 32 \
         --configs isph-cg-1e-4-graph wcsph-graph --budget $((part_t - 20)) --tag "${tag}-fine" >>"$log" 2>&1
+      merge_frontier >>"$log" 2>&1 ;;
+    frontier-impact)
+      from_source
+      timeout "$part_t" python3 -m benchmarks.frontier --device cuda --cases impact --levels ${IMPACT_LEVELS:-8 12 16 24 32} \
+        --configs isph-cg-1e-4-graph isph-cg-1e-3-graph wcsph-graph --budget $((part_t - 20)) --tag "${tag}-impact" \
+        >>"$log" 2>&1
       merge_frontier >>"$log" 2>&1 ;;
     profile)
       from_source
