@@ -18,6 +18,7 @@ from benchmarks.frontier.sweep import (
     pareto_front,
     plan_runs,
     run_sweep,
+    seconds_per_simulated_second,
     wcsph_time_at_error,
 )
 from dropsph_warp.cli import main as cli_main
@@ -75,6 +76,39 @@ def test_wcsph_time_at_error_interpolates_log_log():
     ]
     assert wcsph_time_at_error(rows, "c", math.sqrt(0.1 * 0.01)) == pytest.approx(10.0)
     assert wcsph_time_at_error(rows, "c", 0.5) is None  # outside WCSPH's range: no extrapolation
+
+
+def test_time_ratios_per_simulated_second_discount_a_longer_run(tmp_path):
+    # ISPH runs twice as long in simulated time (its maximum came later) and takes 2x the wall time of WCSPH's
+    # run at the same level and error: 0.5x in wall time, 1x per simulated second
+    def run(cfg, time_s, simulated_s):
+        return {
+            **cfg.to_dict(),
+            "case": "impact",
+            "dim": 3,
+            "level": 16,
+            "card": "card",
+            "status": "ok",
+            "time_s": time_s,
+            "wall_s": time_s,
+            "simulated_s": simulated_s,
+            "steps": 10,
+            "error": 0.1,
+            "particles": 100,
+        }
+
+    assert seconds_per_simulated_second(run(GRAPH, 4.0, 0.002)) == pytest.approx(2000.0)
+    assert seconds_per_simulated_second({"time_s": 1.0}) is None  # rows written before simulated_s was kept
+    path = tmp_path / "p.json"
+    meta = {"mode": "full", "device": "cuda:0", "card": "card", "warp": "", "commit": ""}
+    path.write_text(json.dumps({**meta, "runs": [run(GRAPH, 4.0, 0.002), run(WCSPH_GRAPH, 2.0, 0.001)]}))
+    a = merge_results([path], tmp_path, "rate", plots=False, log=lambda *_: None)["analysis"]["impact"]
+    same = a["same_level"][0]
+    assert same["wcsph_over_isph_time"] == pytest.approx(0.5)
+    assert same["wcsph_over_isph_time_per_simulated_s"] == pytest.approx(1.0)
+    eq = a["wcsph_over_isph_time_at_equal_error"][0]
+    assert eq["ratio"] == pytest.approx(0.5) and eq["ratio_per_simulated_s"] == pytest.approx(1.0)
+    assert "16 graph: 0.5 (1)" in (tmp_path / "frontier_rate.md").read_text()
 
 
 def test_merge_keeps_a_measurement_that_a_later_part_skipped(tmp_path):

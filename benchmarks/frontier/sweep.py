@@ -17,7 +17,8 @@ Analysis: per case the Pareto front of (wall time, error); the convergence order
 squares slope of log error against log dx, base ISPH and base WCSPH); the fastest configuration meeting the
 case's goal (cases.meets_goal); and the ISPH-vs-WCSPH wall-time ratio at equal error (WCSPH's time at the
 ISPH point's error, log-log interpolated along WCSPH's resolution series; None outside its range), host-driven
-ISPH against host-driven WCSPH and graph against graph.
+ISPH against host-driven WCSPH and graph against graph; beside each time ratio the same ratio of wall time per
+simulated second (the impact case stops 0.5 D0/U after its own maximum, so two runs may cover different spans).
 """
 
 from __future__ import annotations
@@ -179,13 +180,27 @@ def convergence_order(rows: list[dict], case: str, config: str) -> float | None:
     return float(slope)
 
 
-def wcsph_time_at_error(rows: list[dict], case: str, error: float, config: str = WCSPH.name) -> float | None:
-    """WCSPH wall time at ``error``, log-log interpolated along the resolution series of ``config`` (None
-    outside it)."""
+def seconds_per_simulated_second(row: dict) -> float | None:
+    """A run's wall time per second of simulated time (None without both): the time ratio's share that does not
+    depend on how long a run goes on (the impact case stops 0.5 D0/U after its maximum, which each run finds at
+    its own time)."""
+    sim = row.get("simulated_s")
+    return row["time_s"] / sim if sim and row.get("time_s") and math.isfinite(row["time_s"]) else None
+
+
+def wcsph_time_at_error(
+    rows: list[dict], case: str, error: float, config: str = WCSPH.name, time_of=lambda r: r["time_s"]
+) -> float | None:
+    """WCSPH wall time (or ``time_of`` a run) at ``error``, log-log interpolated along the resolution series of
+    ``config`` (None outside it)."""
     pts = sorted(
-        (r["error"], r["time_s"])
+        (r["error"], time_of(r))
         for r in rows
-        if r["case"] == case and r["config"] == config and r.get("status") == "ok" and r["error"] > 0
+        if r["case"] == case
+        and r["config"] == config
+        and r.get("status") == "ok"
+        and r["error"] > 0
+        and time_of(r) is not None
     )
     if not pts or error <= 0:
         return None
@@ -238,6 +253,8 @@ def _analyse_case(case: str, mine: list[dict], every_card: list[dict]) -> dict:
         wcsph = WCSPH_OF[bool(r.get("frame_graph"))].name
         tw = wcsph_time_at_error(mine, case, r["error"], wcsph)
         if tw is not None:
+            rate_w = wcsph_time_at_error(mine, case, r["error"], wcsph, seconds_per_simulated_second)
+            rate = seconds_per_simulated_second(r)
             ratios.append(
                 {
                     "config": r["config"],
@@ -245,6 +262,7 @@ def _analyse_case(case: str, mine: list[dict], every_card: list[dict]) -> dict:
                     "level": r["level"],
                     "error": r["error"],
                     "ratio": tw / r["time_s"],
+                    "ratio_per_simulated_s": rate_w / rate if rate_w and rate else None,
                 }
             )
     same_level = []
@@ -253,6 +271,7 @@ def _analyse_case(case: str, mine: list[dict], every_card: list[dict]) -> dict:
             wcsph = WCSPH_OF[r["config"] == GRAPH.name].name
             w = [x for x in mine if x["config"] == wcsph and x["level"] == r["level"]]
             if w:
+                rate, rate_w = seconds_per_simulated_second(r), seconds_per_simulated_second(w[0])
                 same_level.append(
                     {
                         "config": r["config"],
@@ -262,6 +281,7 @@ def _analyse_case(case: str, mine: list[dict], every_card: list[dict]) -> dict:
                         "wcsph_error": w[0]["error"],
                         "wcsph_over_isph_time": w[0]["time_s"] / r["time_s"],
                         "wcsph_over_isph_steps": w[0]["steps"] / max(r["steps"], 1),
+                        "wcsph_over_isph_time_per_simulated_s": rate_w / rate if rate and rate_w else None,
                     }
                 )
     fastest_isph = min(isph_meeting, key=lambda r: r["time_s"]) if isph_meeting else None
@@ -325,7 +345,8 @@ def summary_markdown(result: dict) -> str:
         markdown_table([{**r, "goal_met": r.get("goal_met", "")} for r in rows], COLUMNS + ["card"] * several_cards),
         "",
         "| case | card | goal | fastest meeting the goal | order ISPH | order WCSPH | WCSPH/ISPH time (both at goal) "
-        "| WCSPH/ISPH time at equal error | WCSPH/ISPH time, same level |",
+        "| WCSPH/ISPH time at equal error (per simulated second) | WCSPH/ISPH time, same level (per simulated "
+        "second) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
 
@@ -341,11 +362,17 @@ def summary_markdown(result: dict) -> str:
                 else "none"
             )
             eq = a["wcsph_over_isph_time_at_equal_error"]
-            eq_s = ", ".join(f"{x['config']}@{x['level']:g}: {x['ratio']:.2g}" for x in eq) or "no overlap"
+            eq_s = (
+                ", ".join(
+                    f"{x['config']}@{x['level']:g}: {x['ratio']:.2g} ({g(x.get('ratio_per_simulated_s'), '{:.2g}')})"
+                    for x in eq
+                )
+                or "no overlap"
+            )
             sl = (
                 ", ".join(
                     f"{x['level']:g}{' graph' if x.get('config') == GRAPH.name else ''}: "
-                    f"{x['wcsph_over_isph_time']:.2g}"
+                    f"{x['wcsph_over_isph_time']:.2g} ({g(x.get('wcsph_over_isph_time_per_simulated_s'), '{:.2g}')})"
                     for x in a["same_level"]
                 )
                 or "n/a"
