@@ -29,13 +29,25 @@ SOLVER_KERNELS = {
         "solve_cg_direction",
         "array_inner",
     ),
+    # a GPU's CG (kernels/cg_fused.py): the inner products' passes fused with the updates and the scalar steps
+    "cg_fused": (
+        "apply_ppe_operator",
+        "solve_residual",
+        "solve_cg_precondition",
+        "cg_dot_partials",
+        "cg_alpha_from_partials",
+        "cg_step_partials",
+        "cg_check_beta_from_partials",
+        "solve_cg_direction",
+        "array_inner",
+    ),
     "jacobi": ("apply_ppe_operator", "solve_residual", "solve_jacobi_sweep", "array_inner"),
 }
 
 
-def solver_kernels(name: str) -> tuple[str, ...]:
-    """The kernels a PPE solve with the named solver launches."""
-    return SOLVER_KERNELS[name]
+def solver_kernels(name: str, fused: bool = False) -> tuple[str, ...]:
+    """The kernels a PPE solve with the named solver launches (``fused``: CG's GPU form, kernels/cg_fused.py)."""
+    return SOLVER_KERNELS["cg_fused" if fused and name == "cg" else name]
 
 
 def step_plan(spec: SceneSpec, sliced_neighbors: bool = False, cpu: bool = True) -> list[PlanStage]:
@@ -43,7 +55,8 @@ def step_plan(spec: SceneSpec, sliced_neighbors: bool = False, cpu: bool = True)
 
     sliced_neighbors: the neighbour list's layout (the solver slices it on a GPU with thread kernels,
     :class:`dropsph_warp.neighbors.NeighborList`); the CPU and the GPU's row kernels use compact rows.
-    cpu: the CPU device, which builds compact rows in one serial pass (a GPU: count, scan, fill)."""
+    cpu: the CPU device, which builds compact rows in one serial pass (a GPU: count, scan, fill) and runs CG's
+    plain loop (a GPU: its fused form, kernels/cg_fused.py)."""
     from .neighbors import neighbor_kernel_names
     from .terms import active_terms
 
@@ -66,7 +79,7 @@ def step_plan(spec: SceneSpec, sliced_neighbors: bool = False, cpu: bool = True)
         stages.append(PlanStage("clear_acceleration", ("clear_vec3",), "no gravity"))
     for term in active_terms(spec):
         stages.append(PlanStage(term.name, term.kernels_for(spec), term.plan_note(spec)))
-    stages += _wcsph_stages(spec) if spec.numerics.scheme == "wcsph" else _isph_stages(spec)
+    stages += _wcsph_stages(spec) if spec.numerics.scheme == "wcsph" else _isph_stages(spec, cpu)
     if spec.numerics.step_retries > 0:
         stages.append(
             PlanStage(
@@ -78,8 +91,9 @@ def step_plan(spec: SceneSpec, sliced_neighbors: bool = False, cpu: bool = True)
     return stages
 
 
-def _isph_stages(spec: SceneSpec) -> list[PlanStage]:
-    """The projection tail of a step (dropsph_warp/solver.py): dt, prediction, PPE, correction."""
+def _isph_stages(spec: SceneSpec, cpu: bool) -> list[PlanStage]:
+    """The projection tail of a step (dropsph_warp/solver.py): dt, prediction, PPE, correction (CG's fused
+    form on a GPU)."""
     stages = [
         PlanStage("time_step", ("compute_step_maxima", "compute_time_step"), "adaptive dt on the device, NaN guard")
     ]
@@ -90,7 +104,7 @@ def _isph_stages(spec: SceneSpec) -> list[PlanStage]:
         else "free-surface rows Dirichlet"
     )
     stages.append(PlanStage("ppe_system", ("compute_ppe_system",), f"source, diagonal, wall ghosts; {rows}"))
-    solve = solver_kernels(spec.numerics.pressure_solver)
+    solve = solver_kernels(spec.numerics.pressure_solver, fused=not cpu)
     stages.append(
         PlanStage(
             f"ppe_solve_{spec.numerics.pressure_solver}",

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import warp as wp
 
 from .kernels import pressure as pk
-from .reductions import make_dot
+from .reductions import make_dot, tile_count
 
 
 @dataclass
@@ -250,19 +250,34 @@ class ConjugateGradientSolver(_CapturedSolve):
 
     name = "cg"
 
-    def __init__(self, device: str, tolerance: float, max_iterations: int):
+    def __init__(self, device: str, tolerance: float, max_iterations: int, fused: bool | None = None):
+        """fused: run the iteration in six launches with its scalars on the device (kernels/cg_fused.py), in
+        the host-driven solve as in the captured one; default on a GPU (its small launches set an iteration's
+        time there). The CPU keeps the host loop with ``array_inner`` (fastest there)."""
         self.device = device
         self.tolerance = tolerance
         self.max_iterations = max_iterations
+        self.fused = wp.get_device(device).is_cuda if fused is None else bool(fused)
         self.ws = _Workspace(device)
         self.dots = _Dots(device)
         self._ctrl = None
+        self._partials = wp.zeros(0, dtype=float, device=device)
 
     WORK = ("r", "z", "d", "ad")  # scratch vectors of n rows
     # the captured solve's device scalars: inner products, loop control, alpha/beta, relative residual
     CONTROL = {"_red": (5, float), "_ctrl": (4, wp.int32), "_cg": (4, wp.float64), "_rel": (1, wp.float64)}
 
+    def prepare_capture(self, n: int) -> None:
+        super().prepare_capture(n)
+        tiles = tile_count(n)
+        if self.fused and self._partials.shape[0] < 3 * tiles:
+            self._partials = wp.zeros(3 * tiles, dtype=float, device=self.device)  # d.Ad, r.r, r.z tile sums
+
     def solve(self, op: PressureOperator, rhs: wp.array, diag: wp.array, pressure: wp.array) -> SolveResult:
+        if self.fused:
+            self._solve_on_device(op, rhs, diag, pressure)
+            ctrl, rel = self._ctrl.numpy(), float(self._rel.numpy()[0])
+            return SolveResult(int(ctrl[1]), rel, rel <= self.tolerance)
         n = op.n
         ws = self.ws
         ws.ensure(n, self.WORK)
@@ -304,6 +319,13 @@ class ConjugateGradientSolver(_CapturedSolve):
         and unconverged solves go to ``flags`` / ``scalars`` (kernels/step.py)."""
         from .kernels import step as stk
 
+        if self.fused:
+            self._solve_on_device(op, rhs, diag, pressure)
+            wp.launch(
+                stk.jacobi_finish, dim=1, inputs=[self._ctrl, self._rel, float(self.tolerance)],
+                outputs=[scalars, flags], device=self.device,
+            )  # fmt: skip
+            return SolveResult(0, math.nan, True)
         n = op.n
         ws = self.ws
         self.prepare_capture(n)
@@ -339,6 +361,52 @@ class ConjugateGradientSolver(_CapturedSolve):
         wp.capture_while(ctrl[0:1], body)
         wp.launch(stk.jacobi_finish, dim=1, inputs=[ctrl, rel, tol], outputs=[scalars, flags], device=d)
         return SolveResult(0, math.nan, True)
+
+    def _solve_on_device(self, op: PressureOperator, rhs, diag, pressure) -> None:
+        """The fused iteration (kernels/cg_fused.py): the start as :meth:`solve_captured`'s, then per iteration
+        the operator, d.Ad's tile sums, alpha, the step with r.r's and r.z's tile sums, the check with beta, the
+        new direction. In a capture the loop is a ``capture_while`` node; outside one Warp runs the same loop
+        reading the condition back once an iteration (the host-driven solve: the same launches, the same
+        iterates). Leaves the count in ``_ctrl[1]`` and the relative residual in ``_rel``."""
+        from .kernels import cg_fused as cf
+        from .kernels import reductions as rk
+        from .kernels import step as stk
+
+        n = op.n
+        ws = self.ws
+        self.prepare_capture(n)
+        d = self.device
+        red, ctrl, cg, rel = self._red, self._ctrl, self._cg, self._rel
+        tol, max_it = float(self.tolerance), int(self.max_iterations)
+        inner = self.dots.into
+        tiles = tile_count(n)
+        # views of this solve's rows and tiles only: a tile past n then reads zeros (the buffers may be longer)
+        rows = [a[:n] for a in (ws.d, ws.ad, diag, pressure, ws.r, ws.z)]
+        d_n, ad_n, diag_n, p_n, r_n, z_n = rows
+        dad, rr, rz = (self._partials[k * tiles : (k + 1) * tiles] for k in range(3))
+
+        def tiled(kernel, dim, inputs, outputs):
+            wp.launch_tiled(kernel, dim=[dim], inputs=inputs, outputs=outputs, block_dim=rk.REDUCE_BLOCK, device=d)
+
+        def body():
+            op.apply(ws.d, ws.ad)
+            tiled(cf.cg_dot_partials, tiles, [d_n, ad_n], [dad])
+            tiled(cf.cg_alpha_from_partials, 1, [dad, tiles], [red, ctrl, cg])
+            tiled(cf.cg_step_partials, tiles, [cg, ctrl, d_n, ad_n, diag_n], [p_n, r_n, z_n, rr, rz])
+            tiled(cf.cg_check_beta_from_partials, 1, [rr, rz, tiles, tol, max_it], [red, ctrl, rel, cg])
+            # unconditional: after the last iteration it only rewrites the scratch direction
+            wp.launch(pk.solve_cg_direction_device, dim=n, inputs=[ws.z, cg], outputs=[ws.d], device=d)
+
+        inner(rhs, rhs, red[0:1])
+        op.apply(pressure, ws.ad)
+        wp.launch(pk.solve_residual, dim=n, inputs=[rhs, ws.ad], outputs=[ws.r], device=d)
+        inner(ws.r, ws.r, red[1:2])
+        wp.launch(pk.solve_cg_precondition, dim=n, inputs=[ws.r, diag], outputs=[ws.z], device=d)
+        wp.copy(ws.d, ws.z)
+        inner(ws.r, ws.z, red[2:3])
+        wp.launch(stk.cg_start, dim=1, inputs=[red, tol, max_it], outputs=[ctrl, cg, rel], device=d)
+        wp.launch(stk.zero_if_flagged, dim=n, inputs=[ctrl, pressure], device=d)
+        wp.capture_while(ctrl[0:1], body)
 
 
 def make_pressure_solver(numerics, device: str, fixed_iterations: int | None = None):

@@ -11,7 +11,8 @@ import warp as wp
 from .kernels import reductions as rk
 
 
-def _tiles(n: int) -> int:
+def tile_count(n: int) -> int:
+    """How many tiles of REDUCE_TILE elements hold ``n`` values."""
     return (n + rk.REDUCE_TILE - 1) // rk.REDUCE_TILE
 
 
@@ -28,7 +29,7 @@ class DeviceScan:
         """Size the buffers for ``n`` values (call outside a capture when ``n`` grows)."""
         if self.scanned.shape[0] < n:
             self.scanned = wp.zeros(n, dtype=wp.int32, device=self.device)
-        tiles = _tiles(n)
+        tiles = tile_count(n)
         if self.tile_totals.shape[0] < tiles:
             self.tile_totals = wp.zeros(tiles, dtype=wp.int32, device=self.device)
             self.tile_offsets = wp.zeros(tiles, dtype=wp.int32, device=self.device)
@@ -39,7 +40,7 @@ class DeviceScan:
         if n == 0:
             return
         self.reserve(n)
-        tiles = _tiles(n)
+        tiles = tile_count(n)
         d = self.device
         wp.launch_tiled(
             rk.scan_tiles, dim=tiles, inputs=[values], outputs=[self.scanned, self.tile_totals],
@@ -62,13 +63,13 @@ class DeviceDot:
 
     def reserve(self, n: int) -> None:
         """Size the buffer for arrays of ``n`` values (call outside a capture when ``n`` grows)."""
-        if self.tile_sums.shape[0] < _tiles(n):
-            self.tile_sums = wp.zeros(_tiles(n), dtype=float, device=self.device)
+        if self.tile_sums.shape[0] < tile_count(n):
+            self.tile_sums = wp.zeros(tile_count(n), dtype=float, device=self.device)
 
     def __call__(self, a: wp.array, b: wp.array, out: wp.array) -> None:
         n = a.shape[0]
         self.reserve(n)
-        tiles = _tiles(n)
+        tiles = tile_count(n)
         d = self.device
         if n == 0:
             out.zero_()

@@ -338,7 +338,8 @@ class Solver(FrameGraphSolver):
     def _solver_kernel_names(self) -> list[str]:
         from .plan import solver_kernels
 
-        return list(solver_kernels(self.pressure_solver.name))
+        solver = self.pressure_solver
+        return list(solver_kernels(solver.name, fused=getattr(solver, "fused", False)))
 
     def _nonfinite_message(self, state: State) -> str:
         """Name the particles whose own position or velocity is non-finite (the cause), else those whose

@@ -359,14 +359,35 @@ def cg_start(
     _start_residual(red, tolerance, max_iterations, ctrl, rel)
 
 
-@wp.kernel
-def cg_alpha(red: wp.array(dtype=float), ctrl: wp.array(dtype=wp.int32), cg: wp.array(dtype=wp.float64)):
+@wp.func
+def cg_alpha_of(red: wp.array(dtype=float), ctrl: wp.array(dtype=wp.int32), cg: wp.array(dtype=wp.float64)):
+    """alpha = r.z / d.Ad into cg[0] from red[3] = d.Ad; d.Ad <= 0 is a breakdown (ctrl[3]) that stops the loop."""
     d_ad = wp.float64(red[3])
     if not (d_ad > wp.float64(0.0)):
         ctrl[3] = 1  # breakdown: stop with the last iterate (as the host loop's break)
         ctrl[0] = 0
         return
     cg[0] = cg[2] / d_ad
+
+
+@wp.kernel
+def cg_alpha(red: wp.array(dtype=float), ctrl: wp.array(dtype=wp.int32), cg: wp.array(dtype=wp.float64)):
+    cg_alpha_of(red, ctrl, cg)
+
+
+@wp.func
+def cg_check_of(
+    red: wp.array(dtype=float),
+    tolerance: wp.float64,
+    max_iterations: int,
+    ctrl: wp.array(dtype=wp.int32),
+    rel: wp.array(dtype=wp.float64),
+):
+    """One iteration done (unless it broke down): count it and test red[1] = r.r against the tolerance."""
+    if ctrl[3] != 0:
+        return
+    ctrl[1] = ctrl[1] + 1
+    _check_residual(red, tolerance, max_iterations, ctrl, rel)
 
 
 @wp.kernel
@@ -378,14 +399,17 @@ def cg_check(
     ctrl: wp.array(dtype=wp.int32),
     rel: wp.array(dtype=wp.float64),
 ):
-    if ctrl[3] != 0:
-        return
-    ctrl[1] = ctrl[1] + 1
-    _check_residual(red, tolerance, max_iterations, ctrl, rel)
+    cg_check_of(red, tolerance, max_iterations, ctrl, rel)
+
+
+@wp.func
+def cg_beta_of(red: wp.array(dtype=float), cg: wp.array(dtype=wp.float64)):
+    """beta = (r.z)_new / r.z into cg[1] from red[4], and the new r.z into cg[2]."""
+    rz_new = wp.float64(red[4])
+    cg[1] = rz_new / cg[2]
+    cg[2] = rz_new
 
 
 @wp.kernel
 def cg_beta(red: wp.array(dtype=float), cg: wp.array(dtype=wp.float64)):
-    rz_new = wp.float64(red[4])
-    cg[1] = rz_new / cg[2]
-    cg[2] = rz_new
+    cg_beta_of(red, cg)
