@@ -21,6 +21,9 @@
 #   frontier-impact  the impact case at every level ($IMPACT_LEVELS, default "8 12 16 24 32") with CG 1e-4 and 1e-3 and
 #             WCSPH, all in graph form, on one card: session 23's two fixes (the GPU dot, the lagged gradient after
 #             removals) touch every ISPH impact run that lost particles; merged likewise
+#   cg-fused  the fused CG iteration (kernels/cg_fused.py, session 24) against the plain one on one card: the frontier
+#             impact at R/dx $CGF_LEVELS (default "12 16 24 32") to $CGF_UNTIL (0.5) D0/U, graph and host-driven
+#             (benchmarks/bench_cg_fused.py)
 #   dt-trace  the frontier impact's dt against its limits and the guard, frame by frame, at R/dx $TRACE_RES (default
 #             32) to 2.2 D0/U (benchmarks/impact_dt_trace.py; session 21's R/dx 32 dt collapse, undiagnosed)
 #   ppe-probe the frontier impact at R/dx $TRACE_RES (32) traced to $PROBE_AT D0/U (default 1.15: session 23's H100
@@ -145,6 +148,7 @@ for part in "$@"; do
     cudatests)
       from_source
       timeout "$part_t" python3 -m pytest -q -rs -p no:cacheprovider tests/test_cuda.py tests/test_wide_normal_rows.py \
+        tests/test_cg_fused.py tests/test_reductions.py \
         >>"$log" 2>&1 ;;
     prev)
       write_checkout .gpu/prev "${PREV:-HEAD~1}" ;;
@@ -167,6 +171,10 @@ for part in "$@"; do
       timeout "$part_t" python3 -m benchmarks.frontier --device cuda --cases impact --levels 32 \
         --configs isph-cg-1e-4-graph wcsph-graph --budget $((part_t - 20)) --tag "${tag}-fine" >>"$log" 2>&1
       merge_frontier >>"$log" 2>&1 ;;
+    cg-fused)
+      from_source
+      timeout "$part_t" python3 -m benchmarks.bench_cg_fused --device cuda:0 --levels ${CGF_LEVELS:-12 16 24 32} \
+        --until "${CGF_UNTIL:-0.5}" --tag "$tag" >>"$log" 2>&1 ;;
     frontier-impact)
       from_source
       timeout "$part_t" python3 -m benchmarks.frontier --device cuda --cases impact --levels ${IMPACT_LEVELS:-8 12 16 24 32} \

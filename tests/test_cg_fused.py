@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import warp as wp
 from conftest import load_scene
 
 from dropsph_warp import Simulation
@@ -75,3 +76,31 @@ def test_the_gpu_plan_names_the_fused_kernels():
     assert FUSED_KERNELS <= set(sim.solver._solver_kernel_names())
     jacobi = load_scene("droplet_on_plate.toml", *SMALL, 'numerics.pressure_solver="jacobi"')
     assert not FUSED_KERNELS & {k for s in step_plan(jacobi, cpu=False) for k in s.kernels}
+
+
+def test_bench_cg_fused_runs_both_forms(tmp_path):
+    from benchmarks.bench_cg_fused import bench
+
+    out = tmp_path / "cg.json"
+    result = bench([4.0], 0.1, "cpu", ["graph"], out)
+    plain, fused = result["rows"]
+    assert (plain["fused"], fused["fused"]) == (False, True) and plain["steps"] == fused["steps"] > 0
+    assert fused["max_dx_apart"] <= 1e-4 and np.isfinite(fused["speedup"]) and out.exists()
+
+
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a GPU (the fused CG is a GPU's default)")
+def test_on_a_gpu_the_fused_cg_is_the_default_and_graph_equals_eager():
+    spec = load_scene("droplet_on_plate.toml", *SMALL, *CG)
+    eager = Simulation(spec, "cuda:0", graph=False)
+    graph = Simulation(spec, "cuda:0", graph=True)
+    plain = Simulation(spec, "cuda:0", graph=False)
+    num = spec.numerics
+    plain.solver.pressure_solver = ConjugateGradientSolver(
+        "cuda:0", num.pressure_tolerance, num.pressure_max_iterations, fused=False
+    )
+    assert eager.solver.pressure_solver.fused and graph.solver.pressure_solver.fused
+    for sim in (eager, graph, plain):
+        sim.advance_frame()
+    np.testing.assert_array_equal(graph.positions(), eager.positions())
+    assert graph.ppe_iterations_total == eager.ppe_iterations_total > 0
+    assert np.abs(plain.positions() - eager.positions()).max() <= 1e-4 * 5e-4
