@@ -34,7 +34,7 @@ SOLVER_KERNELS = {
         "apply_ppe_operator",
         "solve_residual",
         "solve_cg_precondition",
-        "cg_dot_partials",
+        "dot_tiles",
         "cg_alpha_from_partials",
         "cg_step_partials",
         "cg_check_beta_from_partials",

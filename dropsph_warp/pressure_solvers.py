@@ -349,6 +349,17 @@ class ConjugateGradientSolver(_CapturedSolve):
             wp.launch(stk.cg_beta, dim=1, inputs=[red, cg], device=d)
             wp.launch(pk.solve_cg_direction_device, dim=n, inputs=[ws.z, cg], outputs=[ws.d], device=d)
 
+        self._start_on_device(op, rhs, diag, pressure)
+        wp.capture_while(ctrl[0:1], body)
+        wp.launch(stk.jacobi_finish, dim=1, inputs=[ctrl, rel, tol], outputs=[scalars, flags], device=d)
+        return SolveResult(0, math.nan, True)
+
+    def _start_on_device(self, op: PressureOperator, rhs, diag, pressure) -> None:
+        """The captured solves' start: b.b, r = b - A p, z = r / diag, d = z, r.z, then cg_start's loop control
+        (and p = 0 for a zero right-hand side), all on the device."""
+        from .kernels import step as stk
+
+        n, ws, d, red, inner = op.n, self.ws, self.device, self._red, self.dots.into
         inner(rhs, rhs, red[0:1])
         op.apply(pressure, ws.ad)
         wp.launch(pk.solve_residual, dim=n, inputs=[rhs, ws.ad], outputs=[ws.r], device=d)
@@ -356,11 +367,9 @@ class ConjugateGradientSolver(_CapturedSolve):
         wp.launch(pk.solve_cg_precondition, dim=n, inputs=[ws.r, diag], outputs=[ws.z], device=d)
         wp.copy(ws.d, ws.z)
         inner(ws.r, ws.z, red[2:3])
-        wp.launch(stk.cg_start, dim=1, inputs=[red, tol, max_it], outputs=[ctrl, cg, rel], device=d)
-        wp.launch(stk.zero_if_flagged, dim=n, inputs=[ctrl, pressure], device=d)
-        wp.capture_while(ctrl[0:1], body)
-        wp.launch(stk.jacobi_finish, dim=1, inputs=[ctrl, rel, tol], outputs=[scalars, flags], device=d)
-        return SolveResult(0, math.nan, True)
+        tol, max_it = float(self.tolerance), int(self.max_iterations)
+        wp.launch(stk.cg_start, dim=1, inputs=[red, tol, max_it], outputs=[self._ctrl, self._cg, self._rel], device=d)
+        wp.launch(stk.zero_if_flagged, dim=n, inputs=[self._ctrl, pressure], device=d)
 
     def _solve_on_device(self, op: PressureOperator, rhs, diag, pressure) -> None:
         """The fused iteration (kernels/cg_fused.py): the start as :meth:`solve_captured`'s, then per iteration
@@ -370,7 +379,6 @@ class ConjugateGradientSolver(_CapturedSolve):
         iterates). Leaves the count in ``_ctrl[1]`` and the relative residual in ``_rel``."""
         from .kernels import cg_fused as cf
         from .kernels import reductions as rk
-        from .kernels import step as stk
 
         n = op.n
         ws = self.ws
@@ -378,7 +386,6 @@ class ConjugateGradientSolver(_CapturedSolve):
         d = self.device
         red, ctrl, cg, rel = self._red, self._ctrl, self._cg, self._rel
         tol, max_it = float(self.tolerance), int(self.max_iterations)
-        inner = self.dots.into
         tiles = tile_count(n)
         # views of this solve's rows and tiles only: a tile past n then reads zeros (the buffers may be longer)
         rows = [a[:n] for a in (ws.d, ws.ad, diag, pressure, ws.r, ws.z)]
@@ -390,22 +397,14 @@ class ConjugateGradientSolver(_CapturedSolve):
 
         def body():
             op.apply(ws.d, ws.ad)
-            tiled(cf.cg_dot_partials, tiles, [d_n, ad_n], [dad])
+            tiled(rk.dot_tiles, tiles, [d_n, ad_n], [dad])
             tiled(cf.cg_alpha_from_partials, 1, [dad, tiles], [red, ctrl, cg])
             tiled(cf.cg_step_partials, tiles, [cg, ctrl, d_n, ad_n, diag_n], [p_n, r_n, z_n, rr, rz])
             tiled(cf.cg_check_beta_from_partials, 1, [rr, rz, tiles, tol, max_it], [red, ctrl, rel, cg])
             # unconditional: after the last iteration it only rewrites the scratch direction
             wp.launch(pk.solve_cg_direction_device, dim=n, inputs=[ws.z, cg], outputs=[ws.d], device=d)
 
-        inner(rhs, rhs, red[0:1])
-        op.apply(pressure, ws.ad)
-        wp.launch(pk.solve_residual, dim=n, inputs=[rhs, ws.ad], outputs=[ws.r], device=d)
-        inner(ws.r, ws.r, red[1:2])
-        wp.launch(pk.solve_cg_precondition, dim=n, inputs=[ws.r, diag], outputs=[ws.z], device=d)
-        wp.copy(ws.d, ws.z)
-        inner(ws.r, ws.z, red[2:3])
-        wp.launch(stk.cg_start, dim=1, inputs=[red, tol, max_it], outputs=[ctrl, cg, rel], device=d)
-        wp.launch(stk.zero_if_flagged, dim=n, inputs=[ctrl, pressure], device=d)
+        self._start_on_device(op, rhs, diag, pressure)
         wp.capture_while(ctrl[0:1], body)
 
 

@@ -4,7 +4,8 @@ The plain iteration is twelve: the operator, three inner products of two passes 
 sum), alpha, the step, the residual check, beta and the new direction.  On a GPU those small launches, not the
 arithmetic, set an iteration's time below ~1e5 rows (session 23's profile of the impact at R/dx 16: the dots
 alone 29% of the step's kernel time).  Here each inner product's first pass rides on the vector update that
-produces its operands (r.r and r.z come with x += alpha d, r -= alpha A d, z = r / diag) and each second pass
+produces its operands (r.r and r.z come with x += alpha d, r -= alpha A d, z = r / diag; d.Ad keeps
+kernels/reductions.py's dot_tiles) and each second pass
 carries the scalar step that reads the sum (alpha after d.Ad; the count, the residual test and beta after r.r,
 r.z), which lane 0 of the one block runs (kernels/step.py's cg_*_of, the same float64 arithmetic as the plain
 loop).  Tiles of ``REDUCE_TILE`` elements, tile sums added in a fixed order: deterministic, so the host-driven
@@ -45,20 +46,6 @@ def _sum_partials(partials: wp.array(dtype=float), count: int):
     for c in range(0, count, REDUCE_TILE):
         total += wp.tile_extract(wp.tile_sum(wp.tile_load(partials, shape=REDUCE_TILE, offset=c)), 0)
     return total
-
-
-@wp.kernel
-def cg_dot_partials(
-    a: wp.array(dtype=float),
-    b: wp.array(dtype=float),
-    # outputs
-    partials: wp.array(dtype=float),
-):
-    # the first pass of a . b (d . A d): one tile sum per block
-    k, _lane = wp.tid()
-    ta = wp.tile_load(a, shape=REDUCE_TILE, offset=k * REDUCE_TILE)
-    tb = wp.tile_load(b, shape=REDUCE_TILE, offset=k * REDUCE_TILE)
-    wp.tile_store(partials, wp.tile_sum(wp.tile_map(wp.mul, ta, tb)), offset=k)
 
 
 @wp.kernel

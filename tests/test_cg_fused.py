@@ -15,7 +15,7 @@ from dropsph_warp.pressure_solvers import ConjugateGradientSolver
 
 SMALL = ["numerics.particle_spacing=5e-4", "numerics.support_ratio=2.5", "output.fps=4000.0", "numerics.step_retries=0"]
 CG = ['numerics.pressure_solver="cg"', "numerics.pressure_tolerance=1e-4"]
-FUSED_KERNELS = {"cg_dot_partials", "cg_alpha_from_partials", "cg_step_partials", "cg_check_beta_from_partials"}
+FUSED_KERNELS = {"cg_alpha_from_partials", "cg_step_partials", "cg_check_beta_from_partials"}
 
 
 def _fused(sim: Simulation) -> Simulation:
