@@ -71,11 +71,24 @@ def test_pareto_front_and_convergence_order_on_known_points():
 
 def test_wcsph_time_at_error_interpolates_log_log():
     rows = [
-        {"case": "c", "config": "wcsph", "status": "ok", "error": 0.1, "time_s": 1.0},
-        {"case": "c", "config": "wcsph", "status": "ok", "error": 0.01, "time_s": 100.0},
+        {"case": "c", "config": "wcsph", "status": "ok", "level": 8, "error": 0.1, "time_s": 1.0},
+        {"case": "c", "config": "wcsph", "status": "ok", "level": 16, "error": 0.01, "time_s": 100.0},
     ]
     assert wcsph_time_at_error(rows, "c", math.sqrt(0.1 * 0.01)) == pytest.approx(10.0)
     assert wcsph_time_at_error(rows, "c", 0.5) is None  # outside WCSPH's range: no extrapolation
+
+
+def test_wcsph_time_at_error_takes_the_first_crossing_in_resolution():
+    # the impact's WCSPH in session 24: its error falls to 0.054 at level 32, then rises to 0.133 at 40; an error of
+    # 0.117 is first reached between levels 16 and 24, not between 24 and 40 (the neighbours in error)
+    series = [(16, 0.265, 5.2), (24, 0.0999, 7.6), (32, 0.0541, 12.7), (40, 0.133, 33.2)]
+    ok = {"case": "c", "config": "wcsph", "status": "ok"}
+    rows = [{**ok, "level": lv, "error": e, "time_s": t} for lv, e, t in series]
+    got = wcsph_time_at_error(rows, "c", 0.117)
+    s = math.log(0.117 / 0.265) / math.log(0.0999 / 0.265)
+    assert got == pytest.approx(math.exp(math.log(5.2) + s * math.log(7.6 / 5.2)))
+    assert 5.2 < got < 7.6
+    assert wcsph_time_at_error(rows, "c", 0.03) is None  # below every run's error: never reached
 
 
 def test_time_ratios_per_simulated_second_discount_a_longer_run(tmp_path):

@@ -16,7 +16,8 @@ sweep still leaves its files.
 Analysis: per case the Pareto front of (wall time, error); the convergence order in resolution (least-
 squares slope of log error against log dx, base ISPH and base WCSPH); the fastest configuration meeting the
 case's goal (cases.meets_goal); and the ISPH-vs-WCSPH wall-time ratio at equal error (WCSPH's time at the
-ISPH point's error, log-log interpolated along WCSPH's resolution series; None outside its range), host-driven
+ISPH point's error, log-log interpolated at the first crossing along WCSPH's resolution series, coarse to fine; None
+where it never reaches it), host-driven
 ISPH against host-driven WCSPH and graph against graph; beside each time ratio the same ratio of wall time per
 simulated second (the impact case stops 0.5 D0/U after its own maximum, so two runs may cover different spans).
 """
@@ -191,10 +192,13 @@ def seconds_per_simulated_second(row: dict) -> float | None:
 def wcsph_time_at_error(
     rows: list[dict], case: str, error: float, config: str = WCSPH.name, time_of=lambda r: r["time_s"]
 ) -> float | None:
-    """WCSPH wall time (or ``time_of`` a run) at ``error``, log-log interpolated along the resolution series of
-    ``config`` (None outside it)."""
+    """WCSPH wall time (or ``time_of`` a run) at ``error``: walking ``config``'s runs from the coarsest level to the
+    finest, the first pair of neighbouring levels whose errors bracket ``error``, log-log interpolated (None if no
+    pair does: no extrapolation). By level, not by error: a series whose error is not monotone in resolution (the
+    impact's WCSPH passes through the band and out, session 24) would otherwise pair two runs that are not
+    neighbours; the first crossing is the cheapest WCSPH resolution that reaches the error."""
     pts = sorted(
-        (r["error"], time_of(r))
+        (r["level"], r["error"], time_of(r))
         for r in rows
         if r["case"] == case
         and r["config"] == config
@@ -204,14 +208,14 @@ def wcsph_time_at_error(
     )
     if not pts or error <= 0:
         return None
-    for (e1, t1), (e2, t2) in zip(pts, pts[1:], strict=False):
-        if e1 <= error <= e2:
+    for (_, e1, t1), (_, e2, t2) in zip(pts, pts[1:], strict=False):
+        if min(e1, e2) <= error <= max(e1, e2):
             if e2 == e1:
                 return min(t1, t2)
             s = (math.log(error) - math.log(e1)) / (math.log(e2) - math.log(e1))
             return math.exp(math.log(t1) + s * (math.log(t2) - math.log(t1)))
-    if len(pts) == 1 and pts[0][0] == error:
-        return pts[0][1]
+    if len(pts) == 1 and pts[0][1] == error:
+        return pts[0][2]
     return None
 
 
