@@ -163,6 +163,11 @@ def impact_row(we, re, r_over_dx, sim, dx, times, diameters, bodies, sheets, err
         "Re": re,
         "K_splash": k,
         "R_over_dx": r_over_dx,
+        # the scene's own numerics beside the overrides: session 19's figures ran at h/dx 2.5, the scene ships 3
+        # since session 21, and beta at We 50 moved by 9-30 % with it at R/dx 24-32 (README, session 24)
+        "support_ratio": sim.spec.numerics.support_ratio,
+        "scheme": sim.spec.numerics.scheme,
+        "free_surface_condition": sim.spec.numerics.free_surface_condition,
         "particles": sim.fluid_count,
         "beta_max": beta,
         "t_beta_max_ms": float(times[int(d.argmax())] * 1e3) if times else float("nan"),

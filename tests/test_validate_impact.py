@@ -24,6 +24,8 @@ def test_a_coarse_run_writes_its_row(tmp_path, monkeypatch):
     assert row["band_min"] < row["band_max"] and row["steps"] > 0
     assert row["body_history"] and all(0.0 <= b["body_fraction"] <= 1.0 for b in row["body_history"])
     assert row["partial"] is False and math.isclose(row["t_end_ms"], 12.0, rel_tol=1e-6)  # 3 D0 / U
+    # the scene's numerics are recorded (beta depends on h/dx: README, session 24)
+    assert row["support_ratio"] == 3.0 and row["scheme"] == "isph" and row["free_surface_condition"] == "dirichlet"
 
 
 def test_a_run_cut_short_keeps_its_partial_rows(tmp_path, monkeypatch):
