@@ -52,6 +52,7 @@
 #             that `profile` compares against with PROFILE_BASE=.gpu/prev; carry .gpu to the device
 #   base      (run here, before the device calls) write .gpu/base = git archive 65d03a9, the engine before the
 #             speed work that `speed` compares against; carry .gpu to the device
+# COMMIT=<short hash> (the checkout sent) is exported as DROPSPH_COMMIT, every result's `commit` field.
 # Each part runs under `timeout` ($PART_T seconds, default 280) so that what it finished is kept;
 # results (JSON, markdown, PNG, a log per part) are copied to $OUT (default benchmarks/results), and with $PACK set
 # packed there into one gpu_${TAG}.tgz instead (a device call returns only a handful of files: session 21 lost
@@ -60,6 +61,8 @@
 # export PYTHONPATH=$PWD:/root/stage/site (this checkout, run from source) before this script.
 set -uo pipefail
 cd "$(dirname "$0")/.."
+# the lent machine's git metadata is older than the tree it is sent: the caller names the commit (README, staging)
+[ -z "${COMMIT:-}" ] || export DROPSPH_COMMIT="$COMMIT"
 # run both engines from source on the device (no install there): their packages map kernels/ and scenes/ in
 # (see pyproject.toml), so the parts that run Python link them into the package folders first
 from_source() {

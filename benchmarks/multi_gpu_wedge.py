@@ -38,7 +38,7 @@ import threading
 import time
 from pathlib import Path
 
-from benchmarks.common import RESULTS, device_name, markdown_table, write_json
+from benchmarks.common import RESULTS, device_name, markdown_table, source_commit, write_json
 
 REPO = Path(__file__).resolve().parents[1]
 SMI_QUERY = "index,pci.bus_id,utilization.gpu,memory.used"
@@ -361,9 +361,7 @@ def main(argv=None) -> int:
         )
     )
     card = device_name("cuda:0" if device == "cuda" else "cpu")
-    commit = subprocess.run(
-        ["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False
-    ).stdout.strip()
+    commit = source_commit()
     data = {
         "script": "benchmarks/multi_gpu_wedge.py",
         "commit": commit,

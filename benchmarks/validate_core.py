@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -31,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from benchmarks.common import RESULTS, device_name, markdown_table, write_json
+from benchmarks.common import RESULTS, device_name, markdown_table, source_commit, write_json
 
 REPO = Path(__file__).resolve().parents[1]
 SCENES = REPO / "scenes"
@@ -240,14 +239,6 @@ def table(results: dict) -> str:
     return markdown_table(rows, ["case", "figure", "2D", "3D", "test bound"])
 
 
-def _git_commit() -> str:
-    try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True)
-        return out.stdout.strip()
-    except OSError:
-        return ""
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="Engine-core validation figures (hydrostatics, solvers, impact).")
     ap.add_argument("--device", default="cpu", help="Warp device: cpu, cuda or cuda:N (default cpu)")
@@ -278,7 +269,7 @@ def main(argv=None) -> int:
             "card": card,
             "warp": wp.config.version,
             "python": platform.python_version(),
-            "commit": _git_commit(),
+            "commit": source_commit(),
             "total_wall_s": total,
             "warm_up_s": warm,
             "results": results,

@@ -229,3 +229,13 @@ def test_the_sessile_case_runs_until_a_cox_voinov_line_has_settled():
     durations = [sessile_duration(level, 0.05) for level in (8, 14, 20)]
     assert all(4.0 <= d <= 5.5 for d in durations) and durations == sorted(durations)
     assert sessile_duration(10, 1.0) > 20 * sessile_duration(10, 0.05) / 2  # 20x the viscosity: a far slower line
+
+
+def test_source_commit_prefers_the_callers_name(monkeypatch):
+    from benchmarks.common import source_commit
+
+    monkeypatch.setenv("DROPSPH_COMMIT", "abc1234")
+    assert source_commit() == "abc1234"
+    monkeypatch.delenv("DROPSPH_COMMIT")
+    found = source_commit()  # this checkout's describe: a hash, "-dirty" if tracked files changed
+    assert found and found.split("-")[0].isalnum()

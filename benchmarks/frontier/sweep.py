@@ -27,15 +27,14 @@ from __future__ import annotations
 import argparse
 import math
 import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import RESULTS, device_name, markdown_table, write_json
-from benchmarks.frontier.cases import CASES, REPO, Config, goal, impact_parameters, meets_goal
+from benchmarks.common import RESULTS, device_name, markdown_table, source_commit, write_json
+from benchmarks.frontier.cases import CASES, Config, goal, impact_parameters, meets_goal
 
 BASE = Config("isph-cg-1e-4")
 WCSPH = Config("wcsph", scheme="wcsph")
@@ -447,14 +446,6 @@ def plot_cases(result: dict, out_dir: Path, tag: str) -> list[Path]:
     return paths
 
 
-def _git_commit() -> str:
-    try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True)
-        return out.stdout.strip()
-    except OSError:
-        return ""
-
-
 def run_sweep(
     mode: str = "full",
     device: str = "cpu",
@@ -491,7 +482,7 @@ def run_sweep(
         "card": device_name(device),
         "warp": wp.config.version,
         "python": platform.python_version(),
-        "commit": _git_commit(),
+        "commit": source_commit(),
         "budget_s": budget,
         "warm_up_s": warm,
         "impact": {k: v for k, v in impact_parameters().items()},
