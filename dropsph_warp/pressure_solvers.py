@@ -5,7 +5,8 @@ Both solve A p = b (see :mod:`dropsph_warp.kernels.pressure`) to a relative resi
 ``wp.utils.array_inner`` on the CPU device (fast there, unlike warp.optim.linear's reductions) and the
 allocation-free :class:`~dropsph_warp.reductions.DeviceDot` on a GPU, in the host-driven and the captured
 solves alike (the same sums, so graph and eager iterates agree; a conditional graph body cannot hold
-array_inner's allocation).
+array_inner's allocation). On a GPU, CG runs its fused iteration (kernels/cg_fused.py: six launches instead of
+twelve, the scalars on the device) in both solves, with DeviceDot's tile sums in DeviceDot's order.
 """
 
 from __future__ import annotations
@@ -372,7 +373,7 @@ class ConjugateGradientSolver(_CapturedSolve):
         wp.launch(stk.zero_if_flagged, dim=n, inputs=[self._ctrl, pressure], device=d)
 
     def _solve_on_device(self, op: PressureOperator, rhs, diag, pressure) -> None:
-        """The fused iteration (kernels/cg_fused.py): the start as :meth:`solve_captured`'s, then per iteration
+        """The fused iteration (kernels/cg_fused.py): :meth:`_start_on_device`, then per iteration
         the operator, d.Ad's tile sums, alpha, the step with r.r's and r.z's tile sums, the check with beta, the
         new direction. In a capture the loop is a ``capture_while`` node; outside one Warp runs the same loop
         reading the condition back once an iteration (the host-driven solve: the same launches, the same
