@@ -3,7 +3,7 @@
 The plain iteration is twelve: the operator, three inner products of two passes each (tile sums, then their
 sum), alpha, the step, the residual check, beta and the new direction.  On a GPU those small launches, not the
 arithmetic, set an iteration's time below ~1e5 rows (session 23's profile of the impact at R/dx 16: the dots
-alone 29% of the step's kernel time).  Here each inner product's first pass rides on the vector update that
+alone 28% of the step's kernel time).  Here each inner product's first pass rides on the vector update that
 produces its operands (r.r and r.z come with x += alpha d, r -= alpha A d, z = r / diag; d.Ad keeps
 kernels/reductions.py's dot_tiles) and each second pass
 carries the scalar step that reads the sum (alpha after d.Ad; the count, the residual test and beta after r.r,
