@@ -389,8 +389,7 @@ class ConjugateGradientSolver(_CapturedSolve):
         tol, max_it = float(self.tolerance), int(self.max_iterations)
         tiles = tile_count(n)
         # views of this solve's rows and tiles only: a tile past n then reads zeros (the buffers may be longer)
-        rows = [a[:n] for a in (ws.d, ws.ad, diag, pressure, ws.r, ws.z)]
-        d_n, ad_n, diag_n, p_n, r_n, z_n = rows
+        d_n, ad_n, diag_n, p_n, r_n, z_n = (a[:n] for a in (ws.d, ws.ad, diag, pressure, ws.r, ws.z))
         dad, rr, rz = (self._partials[k * tiles : (k + 1) * tiles] for k in range(3))
 
         def tiled(kernel, dim, inputs, outputs):

@@ -5,18 +5,18 @@ sum), alpha, the step, the residual check, beta and the new direction.  On a GPU
 arithmetic, set an iteration's time below ~1e5 rows (session 23's profile of the impact at R/dx 16: the dots
 alone 28% of the step's kernel time).  Here each inner product's first pass rides on the vector update that
 produces its operands (r.r and r.z come with x += alpha d, r -= alpha A d, z = r / diag; d.Ad keeps
-kernels/reductions.py's dot_tiles) and each second pass
-carries the scalar step that reads the sum (alpha after d.Ad; the count, the residual test and beta after r.r,
-r.z), which lane 0 of the one block runs (kernels/step.py's cg_*_of, the same float64 arithmetic as the plain
-loop).  Tiles of ``REDUCE_TILE`` elements, tile sums added in a fixed order: deterministic, so the host-driven
-and the captured solve that both run these give the same iterates.  Arrays are passed as views of the solve's
-n rows (a tile past the end reads zeros and stores nothing).
+kernels/reductions.py's dot_tiles) and each second pass (reductions.py's sum_tile_sums) carries the scalar step
+that reads the sum (alpha after d.Ad; the count, the residual test and beta after r.r, r.z), which lane 0 of the
+one block runs (kernels/step.py's cg_*_of, the same float64 arithmetic as the plain loop).  Tiles of
+``REDUCE_TILE`` elements, tile sums added in a fixed order: deterministic, so the host-driven and the captured
+solve that both run these give the same iterates.  Arrays are passed as views of the solve's n rows (a tile past
+the end reads zeros and stores nothing).
 """
 
 import warp as wp
 
-from .reductions import REDUCE_TILE
-from .step import _check_residual, cg_alpha_of, cg_beta_of
+from .reductions import REDUCE_TILE, sum_tile_sums
+from .step import cg_alpha_of, cg_beta_of, cg_check_of
 
 wp.set_module_options({"enable_backward": False})
 
@@ -39,15 +39,6 @@ def _over(r: float, diag: float):
     return r / diag
 
 
-@wp.func
-def _sum_partials(partials: wp.array(dtype=float), count: int):
-    """The first ``count`` tile sums added REDUCE_TILE at a time, in order (kernels/reductions.py's sum_tiles)."""
-    total = float(0.0)
-    for c in range(0, count, REDUCE_TILE):
-        total += wp.tile_extract(wp.tile_sum(wp.tile_load(partials, shape=REDUCE_TILE, offset=c)), 0)
-    return total
-
-
 @wp.kernel
 def cg_alpha_from_partials(
     partials: wp.array(dtype=float),
@@ -59,7 +50,7 @@ def cg_alpha_from_partials(
 ):
     # one block: d . A d into red[3], then alpha (or the breakdown flag)
     _k, lane = wp.tid()
-    d_ad = _sum_partials(partials, count)
+    d_ad = sum_tile_sums(partials, count)
     if lane == 0:
         red[3] = d_ad
         cg_alpha_of(red, ctrl, cg)
@@ -122,12 +113,11 @@ def cg_check_beta_from_partials(
     # one block: r . r and r . z into red[1] / red[4]; count the iteration, test the residual, and beta when
     # the loop goes on (kernels/step.py's cg_check and cg_beta)
     _k, lane = wp.tid()
-    rr = _sum_partials(rr_partials, count)
-    rz = _sum_partials(rz_partials, count)
+    rr = sum_tile_sums(rr_partials, count)
+    rz = sum_tile_sums(rz_partials, count)
     if lane == 0 and ctrl[3] == 0:
         red[1] = rr
         red[4] = rz
-        ctrl[1] = ctrl[1] + 1
-        _check_residual(red, tolerance, max_iterations, ctrl, rel)
+        cg_check_of(red, tolerance, max_iterations, ctrl, rel)
         if ctrl[0] != 0:
             cg_beta_of(red, cg)

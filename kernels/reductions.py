@@ -69,6 +69,16 @@ def dot_tiles(
     wp.tile_store(tile_sums, wp.tile_sum(wp.tile_map(wp.mul, ta, tb)), offset=k)
 
 
+@wp.func
+def sum_tile_sums(tile_sums: wp.array(dtype=float), tile_count: int):
+    """The first ``tile_count`` tile sums added REDUCE_TILE at a time, in order (one block; every lane gets the
+    total). Pass a view of exactly ``tile_count`` sums: a load past the view's end reads zeros."""
+    total = float(0.0)
+    for c in range(0, tile_count, REDUCE_TILE):
+        total += wp.tile_extract(wp.tile_sum(wp.tile_load(tile_sums, shape=REDUCE_TILE, offset=c)), 0)
+    return total
+
+
 @wp.kernel
 def sum_tiles(
     tile_sums: wp.array(dtype=float),
@@ -76,8 +86,5 @@ def sum_tiles(
     # outputs
     out: wp.array(dtype=float),
 ):
-    # one block: the tile sums added REDUCE_TILE at a time, in order
-    total = float(0.0)
-    for c in range(0, tile_count, REDUCE_TILE):
-        total += wp.tile_extract(wp.tile_sum(wp.tile_load(tile_sums, shape=REDUCE_TILE, offset=c)), 0)
-    wp.tile_store(out, wp.tile_full(1, total, dtype=float))
+    # one block: the tile sums added in order
+    wp.tile_store(out, wp.tile_full(1, sum_tile_sums(tile_sums, tile_count), dtype=float))

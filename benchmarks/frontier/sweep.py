@@ -17,9 +17,9 @@ Analysis: per case the Pareto front of (wall time, error); the convergence order
 squares slope of log error against log dx, base ISPH and base WCSPH); the fastest configuration meeting the
 case's goal (cases.meets_goal); and the ISPH-vs-WCSPH wall-time ratio at equal error (WCSPH's time at the
 ISPH point's error, log-log interpolated at the first crossing along WCSPH's resolution series, coarse to fine; None
-where it never reaches it), host-driven
-ISPH against host-driven WCSPH and graph against graph; beside each time ratio the same ratio of wall time per
-simulated second (the impact case stops 0.5 D0/U after its own maximum, so two runs may cover different spans).
+where it never reaches it), host-driven ISPH against host-driven WCSPH and graph against graph; beside each time
+ratio the same ratio of wall time per simulated second (the impact case stops 0.5 D0/U after its own maximum, so two
+runs may cover different spans).
 """
 
 from __future__ import annotations
