@@ -60,6 +60,20 @@ def build_into_a_third(nl, x, count: int, full: int):
     return needed, flags
 
 
+def assert_same_frames(eager, graph) -> None:
+    """Two frames of each simulation give the same steps, time, positions, velocities, pressure and PPE iterations,
+    bit for bit (a graph-replayed frame against host-driven steps)."""
+    for _ in range(2):
+        eager.advance_frame()
+        graph.advance_frame()
+    assert graph.steps == eager.steps > 4
+    assert graph.time == eager.time
+    np.testing.assert_array_equal(graph.positions(), eager.positions())
+    np.testing.assert_array_equal(graph.velocities(), eager.velocities())
+    np.testing.assert_array_equal(graph.pressure(), eager.pressure())
+    assert graph.ppe_iterations_total == eager.ppe_iterations_total
+
+
 def assert_same_lists(a, b) -> None:
     """Two NeighborLists hold the same rows at the same starts, entry for entry."""
     np.testing.assert_array_equal(a.start.numpy(), b.start.numpy())

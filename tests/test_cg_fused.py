@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import warp as wp
-from conftest import load_scene
+from conftest import assert_same_frames, load_scene
 
 from dropsph_warp import Simulation
 from dropsph_warp.plan import step_plan
@@ -32,14 +32,8 @@ def test_fused_cg_graph_equals_fused_cg_eager(mode):
     eager = _fused(Simulation(spec, "cpu", graph=False))
     graph = _fused(Simulation(spec, "cpu", graph=True))
     graph.solver.graph_mode = mode
-    for _ in range(2):
-        eager.advance_frame()
-        graph.advance_frame()
-    assert graph.steps == eager.steps > 4
-    np.testing.assert_array_equal(graph.positions(), eager.positions())
-    np.testing.assert_array_equal(graph.pressure(), eager.pressure())
-    assert graph.ppe_iterations_total == eager.ppe_iterations_total > 0
-    assert graph.last_step.ppe_residual <= 1e-4
+    assert_same_frames(eager, graph)
+    assert graph.ppe_iterations_total > 0 and graph.last_step.ppe_residual <= 1e-4
 
 
 def test_fused_cg_solves_as_the_plain_loop_through_a_removal():

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import warp as wp
-from conftest import load_scene
+from conftest import assert_same_frames, load_scene
 
 from dropsph_warp import Simulation
 from dropsph_warp.kernels import step as stk
@@ -49,7 +49,7 @@ def _pair(overrides, no_solids=False, fixed=20):
 @pytest.mark.parametrize("case", sorted(SCENES))
 def test_graph_frames_equal_eager_steps(case):
     eager, graph = _pair(SCENES[case], no_solids=case.endswith("no_solids"))
-    _assert_same_frames(eager, graph)
+    assert_same_frames(eager, graph)
 
 
 @pytest.mark.parametrize("mode", ["loop", "step", "eager"])
@@ -59,7 +59,7 @@ def test_graph_modes_equal_eager_steps(mode):
     (the last resort)."""
     eager, graph = _pair([])
     graph.solver.graph_mode = mode
-    _assert_same_frames(eager, graph)
+    assert_same_frames(eager, graph)
 
 
 def test_graph_that_cannot_be_instantiated_falls_back(monkeypatch):
@@ -78,7 +78,7 @@ def test_graph_that_cannot_be_instantiated_falls_back(monkeypatch):
 
     monkeypatch.setattr(wp, "capture_launch", launch)
     with pytest.warns(UserWarning, match="loop graph launch failed"):
-        _assert_same_frames(eager, graph)
+        assert_same_frames(eager, graph)
     assert refused and graph.solver.graph_mode == "step"
 
 
@@ -87,7 +87,7 @@ def test_graph_convergence_loop_equals_host_loop(mode):
     """The Jacobi PPE to a tolerance: the device's capture_while/capture_if loop stops where the host's does."""
     eager, graph = _pair(["numerics.pressure_tolerance=1e-3", "numerics.pressure_max_iterations=45"], fixed=None)
     graph.solver.graph_mode = mode
-    _assert_same_frames(eager, graph)
+    assert_same_frames(eager, graph)
     assert graph.last_step.ppe_iterations > 0 and math.isfinite(graph.last_step.ppe_residual)
 
 
@@ -97,20 +97,8 @@ def test_graph_cg_loop_equals_host_cg(mode):
     nested in the frame's step loop)."""
     eager, graph = _pair(['numerics.pressure_solver="cg"', "numerics.pressure_tolerance=1e-4"], fixed=None)
     graph.solver.graph_mode = mode
-    _assert_same_frames(eager, graph)
+    assert_same_frames(eager, graph)
     assert graph.last_step.ppe_iterations > 0 and graph.last_step.ppe_residual <= 1e-4
-
-
-def _assert_same_frames(eager, graph):
-    for _ in range(2):
-        eager.advance_frame()
-        graph.advance_frame()
-    assert graph.steps == eager.steps > 4
-    assert graph.time == eager.time
-    np.testing.assert_array_equal(graph.positions(), eager.positions())
-    np.testing.assert_array_equal(graph.velocities(), eager.velocities())
-    np.testing.assert_array_equal(graph.pressure(), eager.pressure())
-    assert graph.ppe_iterations_total == eager.ppe_iterations_total
 
 
 def test_row_kernels_equal_thread_kernels_on_cpu():
