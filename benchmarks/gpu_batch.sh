@@ -24,6 +24,9 @@
 #   cg-fused  the fused CG iteration (kernels/cg_fused.py, session 24) against the plain one on one card: the frontier
 #             impact at R/dx $CGF_LEVELS (default "12 16 24 32") to $CGF_UNTIL (0.5) D0/U, graph and host-driven
 #             (benchmarks/bench_cg_fused.py)
+#   ppe-operator  the cached PPE operator and Jacobi sweep without the neighbour's free-surface flag, four loads in flight
+#             (session 25), against session 24's masked loops, on the frontier impact's state at R/dx $PPEOP_LEVELS
+#             (default "24 32 48") after 0.3 D0/U (benchmarks/bench_ppe_operator.py)
 #   dt-trace  the frontier impact's dt against its limits and the guard, frame by frame, at R/dx $TRACE_RES (default
 #             32) to 2.2 D0/U (benchmarks/impact_dt_trace.py; session 21's R/dx 32 dt collapse, undiagnosed)
 #   ppe-probe the frontier impact at R/dx $TRACE_RES (32) traced to $PROBE_AT D0/U (default 1.15: session 23's H100
@@ -178,6 +181,10 @@ for part in "$@"; do
       from_source
       timeout "$part_t" python3 -m benchmarks.bench_cg_fused --device cuda:0 --levels ${CGF_LEVELS:-12 16 24 32} \
         --until "${CGF_UNTIL:-0.5}" --tag "$tag" >>"$log" 2>&1 ;;
+    ppe-operator)
+      from_source
+      timeout "$part_t" python3 -m benchmarks.bench_ppe_operator --device cuda:0 --levels ${PPEOP_LEVELS:-24 32 48} \
+        --tag "$tag" >>"$log" 2>&1 ;;
     frontier-impact)
       from_source
       timeout "$part_t" python3 -m benchmarks.frontier --device cuda --cases impact --levels ${IMPACT_LEVELS:-8 12 16 24 32} \

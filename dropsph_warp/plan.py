@@ -22,15 +22,18 @@ class PlanStage:
 
 SOLVER_KERNELS = {
     "cg": (
+        "zero_dirichlet_rows",
         "apply_ppe_operator",
         "solve_residual",
         "solve_cg_precondition",
         "solve_cg_step",
         "solve_cg_direction",
+        "set_dirichlet_rows",
         "array_inner",
     ),
     # a GPU's CG (kernels/cg_fused.py): the inner products' passes fused with the updates and the scalar steps
     "cg_fused": (
+        "zero_dirichlet_rows",
         "apply_ppe_operator",
         "solve_residual",
         "solve_cg_precondition",
@@ -39,9 +42,17 @@ SOLVER_KERNELS = {
         "cg_step_partials",
         "cg_check_beta_from_partials",
         "solve_cg_direction",
+        "set_dirichlet_rows",
         "array_inner",
     ),
-    "jacobi": ("apply_ppe_operator", "solve_residual", "solve_jacobi_sweep", "array_inner"),
+    "jacobi": (
+        "zero_dirichlet_rows",
+        "apply_ppe_operator",
+        "solve_residual",
+        "solve_jacobi_sweep",
+        "set_dirichlet_rows",
+        "array_inner",
+    ),
 }
 
 

@@ -7,6 +7,12 @@ allocation-free :class:`~dropsph_warp.reductions.DeviceDot` on a GPU, in the hos
 solves alike (the same sums, so graph and eager iterates agree; a conditional graph body cannot hold
 array_inner's allocation). On a GPU, CG runs its fused iteration (kernels/cg_fused.py: six launches instead of
 twelve, the scalars on the device) in both solves, with DeviceDot's tile sums in DeviceDot's order.
+
+The Dirichlet (free-surface) rows are not iterated: a solve sets them to zero at its start, its sweeps and CG's
+direction (r = 0 there, so z = d = 0) keep them there, and it writes their value p_D at its end.  So the cached
+operator and sweep need no neighbour's flag (kernels/pressure.py), the residual counts only the rows solved for
+(the warm start's stale value on a row that has just become a surface row no longer enters CG's Krylov space or
+the residual), and Jacobi takes the same sweeps as when its Dirichlet rows held p_D.
 """
 
 from __future__ import annotations
@@ -39,6 +45,8 @@ class PressureOperator:
         self.rows = False
         self.cached = False
         self.ghost = None
+        self.free_surface = None
+        self.params = None
 
     def bind(
         self, particle_x, free_surface, neighbors, params, n: int, rows: bool = False, coefficients=None, ghost=None
@@ -47,6 +55,8 @@ class PressureOperator:
         ghost: the air weights g_i of ghost-filled surface rows (read only with ``params.ghost_fill``)."""
         self.n = n
         self.ghost = ghost
+        self.free_surface = free_surface
+        self.params = params
         self.rows = rows
         self.cached = coefficients is not None
         if self.cached:
@@ -63,8 +73,25 @@ class PressureOperator:
             launch_rows(kernel, self.n, inputs, outputs, self.device, self.rows)
 
     def apply(self, p: wp.array, out: wp.array) -> None:
+        """out = A p, for a p that is zero on the Dirichlet rows (the cached form reads no neighbour's flag)."""
         ghost = self.ghost if self.ghost is not None else p  # any float array when not read
         self.launch(pk.apply_ppe_operator, [*self.args, ghost, p], [out])
+
+    def residual(self, rhs: wp.array, ap: wp.array, out: wp.array) -> None:
+        """out = b - A p on the rows solved for, 0 on the Dirichlet rows."""
+        inputs = [self.free_surface, self.params, rhs, ap]
+        wp.launch(pk.solve_residual, dim=self.n, inputs=inputs, outputs=[out], device=self.device)
+
+    def zero_dirichlet(self, p: wp.array) -> None:
+        """A solve's start: p = 0 on the Dirichlet rows, which the iteration then keeps at zero."""
+        wp.launch(
+            pk.zero_dirichlet_rows, dim=self.n, inputs=[self.free_surface, self.params], outputs=[p], device=self.device
+        )
+
+    def set_dirichlet(self, rhs: wp.array, p: wp.array) -> None:
+        """A solve's end: p = p_D (the row's b) on the Dirichlet rows."""
+        inputs = [self.free_surface, self.params, rhs]
+        wp.launch(pk.set_dirichlet_rows, dim=self.n, inputs=inputs, outputs=[p], device=self.device)
 
 
 def launch_rows(kernel, n: int, inputs, outputs, device, rows: bool) -> None:
@@ -176,6 +203,7 @@ class JacobiSolver(_CapturedSolve):
         if b_norm == 0.0:
             pressure.zero_()
             return SolveResult(0, 0.0, True)
+        op.zero_dirichlet(pressure)
         cur, nxt = pressure, self.ws.other
         it = 0
         rel = self._residual(op, rhs, cur) / b_norm
@@ -187,6 +215,7 @@ class JacobiSolver(_CapturedSolve):
             rel = self._residual(op, rhs, cur) / b_norm
         if cur is not pressure:
             wp.copy(pressure, cur)
+        op.set_dirichlet(rhs, pressure)
         return SolveResult(it, rel, rel <= self.tolerance)
 
     def solve_captured(self, op: PressureOperator, rhs, diag, pressure, scalars, flags) -> SolveResult:
@@ -206,7 +235,7 @@ class JacobiSolver(_CapturedSolve):
 
         def residual_norm():
             op.apply(pressure, ws.ap)
-            wp.launch(pk.solve_residual, dim=n, inputs=[rhs, ws.ap], outputs=[ws.res], device=self.device)
+            op.residual(rhs, ws.ap, ws.res)
             self.dots.into(ws.res, ws.res, red[1:2])
 
         def check_residual():
@@ -221,10 +250,12 @@ class JacobiSolver(_CapturedSolve):
             wp.capture_if(check, check_residual)
 
         self.dots.into(rhs, rhs, red[0:1])
+        op.zero_dirichlet(pressure)
         residual_norm()
         wp.launch(stk.jacobi_start, dim=1, inputs=[red, tol, max_it], outputs=[ctrl, rel], device=self.device)
         wp.launch(stk.zero_if_flagged, dim=n, inputs=[ctrl, pressure], device=self.device)
         wp.capture_while(ctrl[0:1], sweep)
+        op.set_dirichlet(rhs, pressure)
         wp.launch(stk.jacobi_finish, dim=1, inputs=[ctrl, rel, tol], outputs=[scalars, flags], device=self.device)
         return SolveResult(0, math.nan, True)
 
@@ -232,17 +263,19 @@ class JacobiSolver(_CapturedSolve):
         """Exactly ``fixed_iterations`` sweeps, no residual check and no host read (graph-capturable).
         The residual is not computed (NaN in the result)."""
         self.ws.ensure(op.n, self.WORK)
+        op.zero_dirichlet(pressure)
         cur, nxt = pressure, self.ws.other
         for _ in range(self.fixed_iterations):
             op.launch(pk.solve_jacobi_sweep, [*op.args, rhs, diag, self.relaxation, cur], [nxt])
             cur, nxt = nxt, cur
         if cur is not pressure:
             wp.copy(pressure, cur)
+        op.set_dirichlet(rhs, pressure)
         return SolveResult(self.fixed_iterations, math.nan, True)
 
     def _residual(self, op, rhs, p) -> float:
         op.apply(p, self.ws.ap)
-        wp.launch(pk.solve_residual, dim=op.n, inputs=[rhs, self.ws.ap], outputs=[self.ws.res], device=self.device)
+        op.residual(rhs, self.ws.ap, self.ws.res)
         return self.dots.norm(self.ws.res)
 
 
@@ -277,6 +310,7 @@ class ConjugateGradientSolver(_CapturedSolve):
     def solve(self, op: PressureOperator, rhs: wp.array, diag: wp.array, pressure: wp.array) -> SolveResult:
         if self.fused:
             self._solve_on_device(op, rhs, diag, pressure)
+            op.set_dirichlet(rhs, pressure)
             ctrl, rel = self._ctrl.numpy(), float(self._rel.numpy()[0])
             return SolveResult(int(ctrl[1]), rel, rel <= self.tolerance)
         n = op.n
@@ -286,10 +320,12 @@ class ConjugateGradientSolver(_CapturedSolve):
         if b_norm == 0.0:
             pressure.zero_()
             return SolveResult(0, 0.0, True)
+        op.zero_dirichlet(pressure)
         op.apply(pressure, ws.ad)
-        wp.launch(pk.solve_residual, dim=n, inputs=[rhs, ws.ad], outputs=[ws.r], device=self.device)
+        op.residual(rhs, ws.ad, ws.r)
         rel = self.dots.norm(ws.r) / b_norm
         if rel <= self.tolerance:
+            op.set_dirichlet(rhs, pressure)
             return SolveResult(0, rel, True)
         wp.launch(pk.solve_cg_precondition, dim=n, inputs=[ws.r, diag], outputs=[ws.z], device=self.device)
         wp.copy(ws.d, ws.z)
@@ -311,6 +347,7 @@ class ConjugateGradientSolver(_CapturedSolve):
             beta = rz_new / rz
             rz = rz_new
             wp.launch(pk.solve_cg_direction, dim=n, inputs=[ws.z, beta], outputs=[ws.d], device=self.device)
+        op.set_dirichlet(rhs, pressure)
         return SolveResult(it, rel, rel <= self.tolerance)
 
     def solve_captured(self, op: PressureOperator, rhs, diag, pressure, scalars, flags) -> SolveResult:
@@ -322,6 +359,7 @@ class ConjugateGradientSolver(_CapturedSolve):
 
         if self.fused:
             self._solve_on_device(op, rhs, diag, pressure)
+            op.set_dirichlet(rhs, pressure)
             wp.launch(
                 stk.jacobi_finish, dim=1, inputs=[self._ctrl, self._rel, float(self.tolerance)],
                 outputs=[scalars, flags], device=self.device,
@@ -352,18 +390,20 @@ class ConjugateGradientSolver(_CapturedSolve):
 
         self._start_on_device(op, rhs, diag, pressure)
         wp.capture_while(ctrl[0:1], body)
+        op.set_dirichlet(rhs, pressure)
         wp.launch(stk.jacobi_finish, dim=1, inputs=[ctrl, rel, tol], outputs=[scalars, flags], device=d)
         return SolveResult(0, math.nan, True)
 
     def _start_on_device(self, op: PressureOperator, rhs, diag, pressure) -> None:
-        """The captured solves' start: b.b, r = b - A p, z = r / diag, d = z, r.z, then cg_start's loop control
-        (and p = 0 for a zero right-hand side), all on the device."""
+        """The captured solves' start: b.b, p = 0 on the Dirichlet rows, r = b - A p, z = r / diag, d = z, r.z, then
+        cg_start's loop control (and p = 0 for a zero right-hand side), all on the device."""
         from .kernels import step as stk
 
         n, ws, d, red, inner = op.n, self.ws, self.device, self._red, self.dots.into
         inner(rhs, rhs, red[0:1])
+        op.zero_dirichlet(pressure)
         op.apply(pressure, ws.ad)
-        wp.launch(pk.solve_residual, dim=n, inputs=[rhs, ws.ad], outputs=[ws.r], device=d)
+        op.residual(rhs, ws.ad, ws.r)
         inner(ws.r, ws.r, red[1:2])
         wp.launch(pk.solve_cg_precondition, dim=n, inputs=[ws.r, diag], outputs=[ws.z], device=d)
         wp.copy(ws.d, ws.z)

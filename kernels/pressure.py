@@ -339,7 +339,7 @@ def _make_solve_jacobi_sweep(rows: bool):
             off = wp.tile_extract(wp.tile_sum(wp.tile(off)), 0)
         if lane == 0:
             if surface:
-                pressure_out[i] = ppe_rhs[i]  # the Dirichlet value (0, or the Laplace pressure)
+                pressure_out[i] = 0.0  # a Dirichlet row: p_D (0, or the Laplace pressure) is written after the solve
             else:
                 p_jacobi = (ppe_rhs[i] + off) / ppe_diag[i]
                 pressure_out[i] = (1.0 - relaxation) * pressure_in[i] + relaxation * p_jacobi
@@ -352,6 +352,20 @@ solve_jacobi_sweep, solve_jacobi_sweep_plain = row_kernel_pair(_make_solve_jacob
 
 # With the pair coefficients stored by compute_ppe_system (``store_coefficients``): the same sums without
 # recomputing a_ij in every pass; faster where arithmetic, not memory, bounds a pass (the CPU device).
+#
+# The solvers keep the Dirichlet rows of the vector they iterate at zero (``zero_dirichlet_rows`` at the start, the
+# sweeps and CG's zero direction keep them there, ``set_dirichlet_rows`` writes p_D at the end), so these two read
+# p_j of every fluid neighbour without its free-surface flag: the same sums as the masked loop of the recomputing
+# forms, bit for bit, one gather a pair fewer (2x on the CPU device, 1.2x on an H200; bench_ppe_operator.py).  Four
+# entries' loads are issued before their adds (the same order of adds), for more loads in flight per thread.
+
+
+@wp.func
+def _gather_fluid(values: wp.array(dtype=float), j: int, last: int):
+    # a fluid neighbour's value; a wall entry (j > last) reads the last fluid row and is not added
+    return values[wp.min(j, last)]
+
+
 @wp.kernel
 def apply_ppe_operator_cached(
     particle_free_surface: wp.array(dtype=wp.int32),
@@ -365,21 +379,48 @@ def apply_ppe_operator_cached(
     # outputs
     result: wp.array(dtype=float),
 ):
+    # A p for a p that is zero on the Dirichlet rows
     i = wp.tid()
     pi = pressure[i]
     ghost = params.ghost_fill != 0
     if particle_free_surface[i] != 0 and not ghost:
         result[i] = pi
         return
+    nf = params.fluid_count
+    last = nf - 1
+    s = params.neighbor_stride
     acc = float(0.0)
-    start = neighbor_start[i]
-    for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
+    k = neighbor_start[i]
+    m = neighbor_count[i]
+    quads = k + (m / 4) * 4 * s
+    end = k + m * s
+    while k < quads:
+        j0 = neighbor_index[k]
+        j1 = neighbor_index[k + s]
+        j2 = neighbor_index[k + 2 * s]
+        j3 = neighbor_index[k + 3 * s]
+        a0 = ppe_coefficient_cache[k]
+        a1 = ppe_coefficient_cache[k + s]
+        a2 = ppe_coefficient_cache[k + 2 * s]
+        a3 = ppe_coefficient_cache[k + 3 * s]
+        p0 = _gather_fluid(pressure, j0, last)
+        p1 = _gather_fluid(pressure, j1, last)
+        p2 = _gather_fluid(pressure, j2, last)
+        p3 = _gather_fluid(pressure, j3, last)
+        if j0 < nf:
+            acc += a0 * (pi - p0)
+        if j1 < nf:
+            acc += a1 * (pi - p1)
+        if j2 < nf:
+            acc += a2 * (pi - p2)
+        if j3 < nf:
+            acc += a3 * (pi - p3)
+        k += 4 * s
+    while k < end:
         j = neighbor_index[k]
-        if j < params.fluid_count:
-            pj = float(0.0)
-            if particle_free_surface[j] == 0 or ghost:
-                pj = pressure[j]
-            acc += ppe_coefficient_cache[k] * (pi - pj)
+        if j < nf:
+            acc += ppe_coefficient_cache[k] * (pi - pressure[j])
+        k += s
     if ghost:
         acc += ppe_ghost[i] * pi
     result[i] = acc
@@ -400,31 +441,99 @@ def solve_jacobi_sweep_cached(
     # outputs
     pressure_out: wp.array(dtype=float),
 ):
+    # one sweep of a pressure that is zero on the Dirichlet rows, which it keeps at zero
     i = wp.tid()
     ghost = params.ghost_fill != 0
     if particle_free_surface[i] != 0 and not ghost:
-        pressure_out[i] = ppe_rhs[i]  # the Dirichlet value (0, or the Laplace pressure)
+        pressure_out[i] = 0.0
         return
+    nf = params.fluid_count
+    last = nf - 1
+    s = params.neighbor_stride
     off = float(0.0)
-    start = neighbor_start[i]
-    for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
+    k = neighbor_start[i]
+    m = neighbor_count[i]
+    quads = k + (m / 4) * 4 * s
+    end = k + m * s
+    while k < quads:
+        j0 = neighbor_index[k]
+        j1 = neighbor_index[k + s]
+        j2 = neighbor_index[k + 2 * s]
+        j3 = neighbor_index[k + 3 * s]
+        a0 = ppe_coefficient_cache[k]
+        a1 = ppe_coefficient_cache[k + s]
+        a2 = ppe_coefficient_cache[k + 2 * s]
+        a3 = ppe_coefficient_cache[k + 3 * s]
+        p0 = _gather_fluid(pressure_in, j0, last)
+        p1 = _gather_fluid(pressure_in, j1, last)
+        p2 = _gather_fluid(pressure_in, j2, last)
+        p3 = _gather_fluid(pressure_in, j3, last)
+        if j0 < nf:
+            off += a0 * p0
+        if j1 < nf:
+            off += a1 * p1
+        if j2 < nf:
+            off += a2 * p2
+        if j3 < nf:
+            off += a3 * p3
+        k += 4 * s
+    while k < end:
         j = neighbor_index[k]
-        if j < params.fluid_count:
-            if particle_free_surface[j] == 0 or ghost:
-                off += ppe_coefficient_cache[k] * pressure_in[j]
+        if j < nf:
+            off += ppe_coefficient_cache[k] * pressure_in[j]
+        k += s
     p_jacobi = (ppe_rhs[i] + off) / ppe_diag[i]
     pressure_out[i] = (1.0 - relaxation) * pressure_in[i] + relaxation * p_jacobi
 
 
+@wp.func
+def is_dirichlet_row(particle_free_surface: wp.array(dtype=wp.int32), i: int, params: SphParams):
+    """Whether row i is a Dirichlet row p_i = p_D (a free-surface particle, unless ghost-filled)."""
+    return particle_free_surface[i] != 0 and params.ghost_fill == 0
+
+
+@wp.kernel
+def zero_dirichlet_rows(
+    particle_free_surface: wp.array(dtype=wp.int32),
+    params: SphParams,
+    # outputs
+    pressure: wp.array(dtype=float),
+):
+    # the solve's start: its vector is zero on the Dirichlet rows (their p_D is in b of the rows beside them)
+    i = wp.tid()
+    if is_dirichlet_row(particle_free_surface, i, params):
+        pressure[i] = 0.0
+
+
+@wp.kernel
+def set_dirichlet_rows(
+    particle_free_surface: wp.array(dtype=wp.int32),
+    params: SphParams,
+    ppe_rhs: wp.array(dtype=float),
+    # outputs
+    pressure: wp.array(dtype=float),
+):
+    # the solve's end: a Dirichlet row's pressure is its value p_D (its b)
+    i = wp.tid()
+    if is_dirichlet_row(particle_free_surface, i, params):
+        pressure[i] = ppe_rhs[i]
+
+
 @wp.kernel
 def solve_residual(
+    particle_free_surface: wp.array(dtype=wp.int32),
+    params: SphParams,
     ppe_rhs: wp.array(dtype=float),
     operator_result: wp.array(dtype=float),
     # outputs
     residual: wp.array(dtype=float),
 ):
+    # r = b - A p of the rows solved for; a Dirichlet row's is 0 (it holds p_D, written after the solve)
     i = wp.tid()
-    residual[i] = ppe_rhs[i] - operator_result[i]
+    if is_dirichlet_row(particle_free_surface, i, params):
+        residual[i] = 0.0
+    else:
+        residual[i] = ppe_rhs[i] - operator_result[i]
 
 
 @wp.kernel

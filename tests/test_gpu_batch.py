@@ -26,6 +26,8 @@ def test_script_parses_and_documents_its_parts():
         "cudatests",
         "prev",
         "dt-trace",
+        "cg-fused",
+        "ppe-operator",
     ):
         assert f"#   {part}" in text and f"    {part})" in text
 
