@@ -143,6 +143,7 @@ def _used(device) -> int:
 # graph forms timed at every size: (name, row kernels, a_ij cache, sliced neighbour rows)
 VARIANTS = (
     ("rows", True, False, False),
+    ("rows_cached", True, True, False),  # session 25: the a_ij cache read by a block of lanes per row
     ("threads", False, False, False),
     ("threads_sliced", False, False, True),
     ("threads_cached", False, True, False),
@@ -227,6 +228,7 @@ def role_new(sizes, device, folder: Path, dump: Path | None, term_savings: bool 
             "graph_steps_per_s": 1.0 / graph_s,
             "graph_particle_steps_per_s": sim.fluid_count / graph_s,
             "graph_rows_step_ms": graph.get("rows", (math.nan,))[0] * 1e3,
+            "graph_rows_cached_step_ms": graph.get("rows_cached", (math.nan,))[0] * 1e3,
             "graph_threads_step_ms": graph.get("threads", (math.nan,))[0] * 1e3,
             "graph_threads_sliced_step_ms": graph.get("threads_sliced", (math.nan,))[0] * 1e3,
             "graph_threads_cached_step_ms": graph.get("threads_cached", (math.nan,))[0] * 1e3,
@@ -727,6 +729,7 @@ def main(argv=None) -> int:
     cols2 = [
         "fluid",
         "graph_rows_step_ms",
+        "graph_rows_cached_step_ms",
         "graph_threads_step_ms",
         "graph_threads_sliced_step_ms",
         "graph_threads_cached_step_ms",

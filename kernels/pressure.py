@@ -486,6 +486,83 @@ def solve_jacobi_sweep_cached(
     pressure_out[i] = (1.0 - relaxation) * pressure_in[i] + relaxation * p_jacobi
 
 
+@wp.kernel
+def apply_ppe_operator_cached_rows(
+    particle_free_surface: wp.array(dtype=wp.int32),
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    ppe_coefficient_cache: wp.array(dtype=float),
+    params: SphParams,
+    ppe_ghost: wp.array(dtype=float),
+    pressure: wp.array(dtype=float),
+    # outputs
+    result: wp.array(dtype=float),
+):
+    # apply_ppe_operator_cached as a row kernel: the lanes split the row as apply_ppe_operator's row form does,
+    # so with the a_ij it stored it gives that form's sums bit for bit (a block shares i: its lanes return together)
+    i, lane = wp.tid()
+    pi = pressure[i]
+    ghost = params.ghost_fill != 0
+    if particle_free_surface[i] != 0 and not ghost:
+        if lane == 0:
+            result[i] = pi
+        return
+    s = params.neighbor_stride
+    step = wp.block_dim() * s
+    acc = float(0.0)
+    k = neighbor_start[i] + lane * s
+    end = neighbor_start[i] + neighbor_count[i] * s
+    while k < end:
+        j = neighbor_index[k]
+        if j < params.fluid_count:
+            acc += ppe_coefficient_cache[k] * (pi - pressure[j])
+        k += step
+    acc = wp.tile_extract(wp.tile_sum(wp.tile(acc)), 0)
+    if lane == 0:
+        if ghost:
+            acc += ppe_ghost[i] * pi
+        result[i] = acc
+
+
+@wp.kernel
+def solve_jacobi_sweep_cached_rows(
+    particle_free_surface: wp.array(dtype=wp.int32),
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    ppe_coefficient_cache: wp.array(dtype=float),
+    params: SphParams,
+    ppe_rhs: wp.array(dtype=float),
+    ppe_diag: wp.array(dtype=float),
+    relaxation: float,
+    pressure_in: wp.array(dtype=float),
+    # outputs
+    pressure_out: wp.array(dtype=float),
+):
+    # solve_jacobi_sweep_cached as a row kernel (the lanes split the row as solve_jacobi_sweep's row form)
+    i, lane = wp.tid()
+    ghost = params.ghost_fill != 0
+    if particle_free_surface[i] != 0 and not ghost:
+        if lane == 0:
+            pressure_out[i] = 0.0
+        return
+    s = params.neighbor_stride
+    step = wp.block_dim() * s
+    off = float(0.0)
+    k = neighbor_start[i] + lane * s
+    end = neighbor_start[i] + neighbor_count[i] * s
+    while k < end:
+        j = neighbor_index[k]
+        if j < params.fluid_count:
+            off += ppe_coefficient_cache[k] * pressure_in[j]
+        k += step
+    off = wp.tile_extract(wp.tile_sum(wp.tile(off)), 0)
+    if lane == 0:
+        p_jacobi = (ppe_rhs[i] + off) / ppe_diag[i]
+        pressure_out[i] = (1.0 - relaxation) * pressure_in[i] + relaxation * p_jacobi
+
+
 @wp.func
 def is_dirichlet_row(particle_free_surface: wp.array(dtype=wp.int32), i: int, params: SphParams):
     """Whether row i is a Dirichlet row p_i = p_D (a free-surface particle, unless ghost-filled)."""

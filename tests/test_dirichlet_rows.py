@@ -73,3 +73,30 @@ def test_engine_kernels_equal_the_masked_loops(tmp_path, monkeypatch):
     assert {r["form"] for r in rows} == {"masked", "unmasked", "engine", "jacobi-masked", "jacobi-engine"}
     assert all(r["bitwise"] for r in rows)
     assert all(r["us_per_application"] > 0 and np.isfinite(r["speedup"]) for r in rows)
+
+
+@pytest.mark.parametrize("rows", [True, False])
+def test_cached_kernels_equal_the_recomputing_ones(rows):
+    """The a_ij cache (row and thread forms) gives the recomputing operator's and sweep's steps bit for bit, CG
+    and Jacobi."""
+    from conftest import load_scene
+
+    from dropsph_warp import Simulation
+
+    for solver in ('"cg"', '"jacobi"'):
+        spec = load_scene(
+            "droplet_on_plate.toml",
+            "numerics.particle_spacing=5e-4",
+            "output.fps=4000.0",
+            "physics.surface_tension=0.07",
+            'physics.surface_tension_model="laplace_pressure"',
+            f"numerics.pressure_solver={solver}",
+        )
+        cached, recomputed = (Simulation(spec, "cpu", row_kernels=rows) for _ in range(2))
+        cached.solver.set_coefficient_cache(True)
+        recomputed.solver.set_coefficient_cache(False)
+        for _ in range(4):
+            assert cached.step().dt == recomputed.step().dt
+        assert cached.ppe_iterations_total == recomputed.ppe_iterations_total > 0
+        np.testing.assert_array_equal(cached.positions(), recomputed.positions())
+        np.testing.assert_array_equal(cached.pressure(), recomputed.pressure())
