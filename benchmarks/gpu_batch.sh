@@ -154,7 +154,7 @@ for part in "$@"; do
     cudatests)
       from_source
       timeout "$part_t" python3 -m pytest -q -rs -p no:cacheprovider tests/test_cuda.py tests/test_wide_normal_rows.py \
-        tests/test_cg_fused.py tests/test_reductions.py \
+        tests/test_cg_fused.py tests/test_reductions.py tests/test_dirichlet_rows.py \
         >>"$log" 2>&1 ;;
     prev)
       write_checkout .gpu/prev "${PREV:-HEAD~1}" ;;

@@ -75,10 +75,7 @@ def test_engine_kernels_equal_the_masked_loops(tmp_path, monkeypatch):
     assert all(r["us_per_application"] > 0 and np.isfinite(r["speedup"]) for r in rows)
 
 
-@pytest.mark.parametrize("rows", [True, False])
-def test_cached_kernels_equal_the_recomputing_ones(rows):
-    """The a_ij cache (row and thread forms) gives the recomputing operator's and sweep's steps bit for bit, CG
-    and Jacobi."""
+def _cached_equals_recomputed(device: str, rows: bool) -> None:
     from conftest import load_scene
 
     from dropsph_warp import Simulation
@@ -92,7 +89,7 @@ def test_cached_kernels_equal_the_recomputing_ones(rows):
             'physics.surface_tension_model="laplace_pressure"',
             f"numerics.pressure_solver={solver}",
         )
-        cached, recomputed = (Simulation(spec, "cpu", row_kernels=rows) for _ in range(2))
+        cached, recomputed = (Simulation(spec, device, row_kernels=rows) for _ in range(2))
         cached.solver.set_coefficient_cache(True)
         recomputed.solver.set_coefficient_cache(False)
         for _ in range(4):
@@ -100,3 +97,17 @@ def test_cached_kernels_equal_the_recomputing_ones(rows):
         assert cached.ppe_iterations_total == recomputed.ppe_iterations_total > 0
         np.testing.assert_array_equal(cached.positions(), recomputed.positions())
         np.testing.assert_array_equal(cached.pressure(), recomputed.pressure())
+
+
+@pytest.mark.parametrize("rows", [True, False])
+def test_cached_kernels_equal_the_recomputing_ones(rows):
+    """The a_ij cache (row and thread forms) gives the recomputing operator's and sweep's steps bit for bit, CG
+    and Jacobi."""
+    _cached_equals_recomputed("cpu", rows)
+
+
+@pytest.mark.cuda
+@pytest.mark.parametrize("rows", [True, False])
+def test_cached_kernels_equal_the_recomputing_ones_on_a_gpu(cuda_device, rows):
+    """The same on a GPU: the row forms split a row among the lanes alike, the thread forms add in list order."""
+    _cached_equals_recomputed(cuda_device, rows)
