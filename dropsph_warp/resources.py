@@ -55,8 +55,8 @@ def _fluid_device_bytes(spec, cpu: bool = True) -> float:
     solver = f32 + vec3 + mat33 + vec3 + vec3 + f32 + f32 + vec3  # div r, colour grad, L, a, u*, b, diag, grad p
     neighbours = 2 * i32 + NEIGHBOR_HEADROOM * neighbors_per_particle(spec) * i32  # start, count, index
     ppe = 4 * f32 if spec.numerics.pressure_solver == "cg" else 3 * f32
-    # a_ij per neighbour-list entry (Solver.cache_ppe_coefficients: the CPU, and the GPU's sliced rows, which
-    # also pad each slice to its longest row: ~2-5 % more entries, inside the headroom)
+    # a_ij per neighbour-list entry (Solver.cache_ppe_coefficients, on by default; the GPU's sliced rows also pad
+    # each slice to its longest row: ~2-5 % more entries, inside the headroom)
     ppe += NEIGHBOR_HEADROOM * neighbors_per_particle(spec) * f32
     guard = vec3 if spec.numerics.step_retries > 0 else 0  # saved lagged gradient
     terms = 0

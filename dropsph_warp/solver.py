@@ -49,8 +49,9 @@ class Solver(FrameGraphSolver):
     sliced_neighbors: lay the neighbour rows out in warp-wide slices (:class:`NeighborList`); None: on a GPU
     with thread kernels (coalesced row reads), compact rows otherwise.  The same sums either way.
     cache_ppe_coefficients: store a_ij per neighbour once per step for the PPE operator and sweeps (4 bytes
-    per list entry); None: on the CPU (arithmetic-bound passes) and with sliced rows on a GPU (the cache is
-    read like the list: coalesced with slices, one more strided stream without).
+    per list entry); None: on (the CPU's arithmetic-bound passes; on a GPU read like the list, coalesced with
+    slices or by a row kernel's lanes: the row form with the cache was the fastest graph form at 1e4 particles on
+    an H200 in session 25, 1.197 against 1.238 ms a step; unsliced thread kernels are the one form it slows).
     """
 
     # H100, session 2: rows win at 1e4 (1.23 vs 1.90 ms), threads at 1e5 (3.31 vs 3.88). Session 4 timed sliced
@@ -119,7 +120,7 @@ class Solver(FrameGraphSolver):
         self.neighbors.sliced = sliced
         self.neighbors.row_kernels = self.rows  # the CellGrid build's row kernels with the passes'
         if self._auto_cache:
-            self.cache_ppe_coefficients = not cuda or sliced
+            self.cache_ppe_coefficients = not cuda or sliced or self.rows
         if not self.cache_ppe_coefficients:
             self.ppe_coefficients = None
 
