@@ -17,7 +17,8 @@ launches):
 
 Every form is applied to the state's pressure with its Dirichlet rows zeroed, as in a solve; the engine's forms must
 give the masked ones' values bit for bit (``bitwise``). Prints a table of microseconds an application and the list
-bytes streamed per second (8 B an entry: index and a_ij); writes ``benchmarks/results/ppe_operator_<tag>.json``.
+bytes streamed per second (8 B an entry: index and a_ij); writes ``benchmarks/results/ppe_operator_<tag>.json`` and a
+PNG of the microseconds against the fluid count.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import time
 import numpy as np
 import warp as wp
 
-from benchmarks.common import RESULTS, device_name, init_device, markdown_table, source_commit, write_json
+from benchmarks.common import RESULTS, device_name, init_device, markdown_table, save_png, source_commit, write_json
 from dropsph_warp.kernels import pressure as pk
 from dropsph_warp.kernels.params import SphParams
 
@@ -219,6 +220,29 @@ def measure(level: float, until: float, device: str, repeats: int) -> list[dict]
     return rows
 
 
+def plot(result: dict, path) -> None:
+    """Microseconds an application against the fluid count, one line per form (log-log)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    styles = {"masked": "--o", "unmasked": ":o", "engine": "-o", "jacobi-masked": "--s", "jacobi-engine": "-s"}
+    for form, style in styles.items():
+        rows = [r for r in result["rows"] if r["form"] == form]
+        if rows:
+            ax.plot([r["fluid"] for r in rows], [r["us_per_application"] for r in rows], style, label=form)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("fluid particles (frontier impact, R/dx levels)")
+    ax.set_ylabel("µs an application")
+    ax.set_title(f"PPE operator and Jacobi sweep, a_ij cached, {result['device']}", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    save_png(fig, path)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--device", default=None)
@@ -234,8 +258,9 @@ def main(argv=None) -> int:
     for level in args.levels:
         rows += measure(level, args.until, device, args.repeats)
         write_json(out, result)  # after every level, so a cut-off run keeps what it measured
+    plot(result, out.with_suffix(".png"))
     print(markdown_table(rows, COLUMNS))
-    print(f"wrote {out}")
+    print(f"wrote {out} and its PNG")
     return 0
 
 

@@ -73,6 +73,7 @@ def test_engine_kernels_equal_the_masked_loops(tmp_path, monkeypatch):
     assert {r["form"] for r in rows} == {"masked", "unmasked", "engine", "jacobi-masked", "jacobi-engine"}
     assert all(r["bitwise"] for r in rows)
     assert all(r["us_per_application"] > 0 and np.isfinite(r["speedup"]) for r in rows)
+    assert (tmp_path / "ppe_operator_t.png").stat().st_size > 0
 
 
 def _cached_equals_recomputed(device: str, rows: bool) -> None:
