@@ -12,8 +12,9 @@ launches):
   rows' values out (kept here as the reference);
 - ``unmasked``: the same loop without the flag (valid because the solvers now keep the Dirichlet rows of their
   vector at zero, dropsph_warp/pressure_solvers.py);
-- ``engine``: kernels/pressure.py's ``apply_ppe_operator_cached``: unmasked, four entries' loads before their adds;
-- ``jacobi-masked`` / ``jacobi-engine``: the same pair for the sweep (``solve_jacobi_sweep_cached``).
+- ``engine``: kernels/pressure.py's ``apply_ppe_operator_cached_plain`` (the thread form): unmasked, four entries'
+  loads before their adds;
+- ``jacobi-masked`` / ``jacobi-engine``: the same pair for the sweep (``solve_jacobi_sweep_cached_plain``).
 
 Every form is applied to the state's pressure with its Dirichlet rows zeroed, as in a solve; the engine's forms must
 give the masked ones' values bit for bit (``bitwise``). Prints a table of microseconds an application and the list
@@ -61,7 +62,7 @@ def operator_masked(
     pressure: wp.array(dtype=float),
     result: wp.array(dtype=float),
 ):
-    # session 24's apply_ppe_operator_cached
+    # session 24's apply_ppe_operator_cached (a thread kernel then)
     i = wp.tid()
     pi = pressure[i]
     ghost = params.ghost_fill != 0
@@ -126,7 +127,8 @@ def jacobi_masked(
     pressure_in: wp.array(dtype=float),
     pressure_out: wp.array(dtype=float),
 ):
-    # session 24's solve_jacobi_sweep_cached, with the Dirichlet rows written as the engine's sweep writes them (0)
+    # session 24's solve_jacobi_sweep_cached (a thread kernel then), the Dirichlet rows written as the engine's sweep
+    # writes them (0)
     i = wp.tid()
     ghost = params.ghost_fill != 0
     if particle_free_surface[i] != 0 and not ghost:
@@ -189,9 +191,9 @@ def measure(level: float, until: float, device: str, repeats: int) -> list[dict]
     forms = {
         "masked": launch(operator_masked, [*op.args, ghost, p]),
         "unmasked": launch(operator_unmasked, [*op.args, ghost, p]),
-        "engine": launch(pk.apply_ppe_operator_cached, [*op.args, ghost, p]),
+        "engine": launch(pk.apply_ppe_operator_cached_plain, [*op.args, ghost, p]),
         "jacobi-masked": launch(jacobi_masked, [*op.args, *sweep]),
-        "jacobi-engine": launch(pk.solve_jacobi_sweep_cached, [*op.args, *sweep]),
+        "jacobi-engine": launch(pk.solve_jacobi_sweep_cached_plain, [*op.args, *sweep]),
     }
     reference = {}
     rows = []

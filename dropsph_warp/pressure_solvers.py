@@ -23,7 +23,6 @@ from dataclasses import dataclass
 import warp as wp
 
 from .kernels import pressure as pk
-from .kernels.params import ROW_LANES
 from .reductions import make_dot, tile_count
 
 
@@ -67,18 +66,9 @@ class PressureOperator:
 
     def launch(self, kernel, inputs, outputs) -> None:
         """Launch the operator or sweep ``kernel`` (its cached form if coefficients are bound)."""
-        if self.cached:
-            operator = kernel is pk.apply_ppe_operator
-            if self.rows:  # a block of lanes per row (the GPU's small scenes)
-                cached = pk.apply_ppe_operator_cached_rows if operator else pk.solve_jacobi_sweep_cached_rows
-                wp.launch_tiled(
-                    cached, dim=[self.n], inputs=inputs, outputs=outputs, block_dim=ROW_LANES, device=self.device
-                )
-            else:
-                cached = pk.apply_ppe_operator_cached if operator else pk.solve_jacobi_sweep_cached
-                wp.launch(cached, dim=self.n, inputs=inputs, outputs=outputs, device=self.device)
-        else:
-            launch_rows(kernel, self.n, inputs, outputs, self.device, self.rows)
+        if self.cached:  # the a_ij-reading pair of the same row and thread forms
+            kernel = pk.apply_ppe_operator_cached if kernel is pk.apply_ppe_operator else pk.solve_jacobi_sweep_cached
+        launch_rows(kernel, self.n, inputs, outputs, self.device, self.rows)
 
     def apply(self, p: wp.array, out: wp.array) -> None:
         """out = A p, for a p that is zero on the Dirichlet rows (the cached form reads no neighbour's flag)."""

@@ -50,7 +50,7 @@ collapses of the ghost-filled impacts).  At half weight: no ringing (0-0.8%), th
 
 import warp as wp
 
-from .params import SphParams, row_kernel_pair
+from .params import SphParams, row_kernel, row_kernel_pair
 from .sph_kernels import cubic_grad, laplacian_factor
 from .step import DENSITY_DT, DT
 
@@ -367,7 +367,7 @@ def _gather_fluid(values: wp.array(dtype=float), j: int, last: int):
 
 
 @wp.kernel
-def apply_ppe_operator_cached(
+def apply_ppe_operator_cached_plain(
     particle_free_surface: wp.array(dtype=wp.int32),
     neighbor_start: wp.array(dtype=wp.int32),
     neighbor_count: wp.array(dtype=wp.int32),
@@ -427,7 +427,7 @@ def apply_ppe_operator_cached(
 
 
 @wp.kernel
-def solve_jacobi_sweep_cached(
+def solve_jacobi_sweep_cached_plain(
     particle_free_surface: wp.array(dtype=wp.int32),
     neighbor_start: wp.array(dtype=wp.int32),
     neighbor_count: wp.array(dtype=wp.int32),
@@ -486,8 +486,9 @@ def solve_jacobi_sweep_cached(
     pressure_out[i] = (1.0 - relaxation) * pressure_in[i] + relaxation * p_jacobi
 
 
+@row_kernel(apply_ppe_operator_cached_plain)
 @wp.kernel
-def apply_ppe_operator_cached_rows(
+def apply_ppe_operator_cached(
     particle_free_surface: wp.array(dtype=wp.int32),
     neighbor_start: wp.array(dtype=wp.int32),
     neighbor_count: wp.array(dtype=wp.int32),
@@ -499,7 +500,7 @@ def apply_ppe_operator_cached_rows(
     # outputs
     result: wp.array(dtype=float),
 ):
-    # apply_ppe_operator_cached as a row kernel: the lanes split the row as apply_ppe_operator's row form does,
+    # apply_ppe_operator_cached_plain as a row kernel: the lanes split the row as apply_ppe_operator's row form does,
     # so with the a_ij it stored it gives that form's sums bit for bit (a block shares i: its lanes return together)
     i, lane = wp.tid()
     pi = pressure[i]
@@ -525,8 +526,9 @@ def apply_ppe_operator_cached_rows(
         result[i] = acc
 
 
+@row_kernel(solve_jacobi_sweep_cached_plain)
 @wp.kernel
-def solve_jacobi_sweep_cached_rows(
+def solve_jacobi_sweep_cached(
     particle_free_surface: wp.array(dtype=wp.int32),
     neighbor_start: wp.array(dtype=wp.int32),
     neighbor_count: wp.array(dtype=wp.int32),
@@ -540,7 +542,7 @@ def solve_jacobi_sweep_cached_rows(
     # outputs
     pressure_out: wp.array(dtype=float),
 ):
-    # solve_jacobi_sweep_cached as a row kernel (the lanes split the row as solve_jacobi_sweep's row form)
+    # solve_jacobi_sweep_cached_plain as a row kernel (the lanes split the row as solve_jacobi_sweep's row form)
     i, lane = wp.tid()
     ghost = params.ghost_fill != 0
     if particle_free_surface[i] != 0 and not ghost:
