@@ -38,6 +38,7 @@ def test_smoke_sweep_gives_every_case_a_finite_error(tmp_path):
     assert 0.0 < impact["smallest_frame_mean_dt_s"] <= impact["simulated_s"] / impact["steps"] * 1.000001
     assert impact["max_speed_over_U"] >= 0.5 and impact["pieces_at_max"] >= 1  # it falls at U before it spreads
     assert 0.0 < impact["body_fraction_at_max"] <= 1.0
+    assert 1.0 <= impact["all_liquid_beta_at_max"] <= impact["all_liquid_beta_max"]  # spread, and the largest
     assert impact["fastest_particle"]["height_over_dx"] > 0.0 and 0.0 < impact["t_of_smallest_dt_over_D0_U"] <= 2.5
     at = impact["at_smallest_dt"]  # what held dt down there: the frame's fastest particle's CFL limit, the guard
     assert 0.0 < at["last_step_dt_s"] and math.isfinite(at["cfl_limit_s"]) and 0.0 < at["guard_scale"] <= 1.0

@@ -311,7 +311,9 @@ def impact(config: Config, level: float, device: str, dim: int = 3) -> dict:
     """3D drop D0 = 4 mm onto a plate (theta 90 deg, no wetting force) at We = 50, Re = 200 (K = sqrt(We) Re^1/4
     = 26.6 < 57.7: deposition); beta_max = max spread diameter (of the largest connected droplet, particles
     within 2 dx of the plate) / D0 against
-    the middle of the correlations' band; stops 0.5 D0/U after the maximum or at 2.5 D0/U."""
+    the middle of the correlations' band; stops 0.5 D0/U after the maximum or at 2.5 D0/U. Beside it the spread of all
+    the liquid in that band, at the body's maximum and the largest until the stop (``all_liquid_beta_*``: a torn-off
+    rim leaves the body, not the plate; benchmarks/impact_body_trace.py traces both)."""
     from dropsph_warp.metrics import connected_components, spread_diameter
 
     prm = impact_parameters()
@@ -323,6 +325,7 @@ def impact(config: Config, level: float, device: str, dim: int = 3) -> dict:
     # the run's health beside beta: the fastest particle, the smallest mean step of a frame (a time step that
     # collapses), and how many pieces the drop is in when the spread peaks
     fastest, smallest_dt, pieces_at_best, body_at_best = 0.0, math.inf, 0, 0
+    all_best, all_at_best = 0.0, 0.0  # the spread of all the liquid in the band: over the run, at the body's maximum
     t_smallest_dt, fastest_where, at_smallest_dt = 0.0, {}, {}
     smallest_scale = 1.0
     while sim.time < 2.5 * t_unit:
@@ -361,9 +364,13 @@ def impact(config: Config, level: float, device: str, dim: int = 3) -> dict:
         labels, sizes = connected_components(x, 1.5 * dx)  # the drop, not the particles a thin sheet sheds
         body = labels == int(np.argmax(sizes))
         d = spread_diameter(x[body], (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), dx, band=2.0, dimension=3)
+        # beside it, all the liquid in the plate's band: a rim that tears off leaves the body but spreads on
+        d_all = spread_diameter(x, (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), dx, band=2.0, dimension=3)
+        all_best = max(all_best, d_all)
         if d > best:
             best, t_best = d, sim.time
             pieces_at_best, body_at_best = len(sizes), int(np.max(sizes))
+            all_at_best = d_all
         elif best > 0 and sim.time > t_best + 0.5 * t_unit:
             break
     beta = best / IMPACT_D0
@@ -384,6 +391,8 @@ def impact(config: Config, level: float, device: str, dim: int = 3) -> dict:
         fastest_particle=fastest_where,
         pieces_at_max=pieces_at_best,
         body_fraction_at_max=body_at_best / max(sim.fluid_count, 1),
+        all_liquid_beta_at_max=all_at_best / IMPACT_D0,
+        all_liquid_beta_max=all_best / IMPACT_D0,
     )
 
 
