@@ -30,7 +30,19 @@ VARIANTS = {
     "scan_radius_1.5": ("numerics.free_surface_scan_radius=1.5",),
     "wcsph": ('numerics.scheme="wcsph"',),
 }
-COLUMNS = ["variant", "level", "particles", "beta", "error", "t_max_over_D0_U", "pieces_at_max", "steps", "time_s"]
+COLUMNS = [
+    "variant",
+    "level",
+    "particles",
+    "beta",
+    "all_liquid_beta_at_max",
+    "all_liquid_beta_max",
+    "error",
+    "t_max_over_D0_U",
+    "pieces_at_max",
+    "steps",
+    "time_s",
+]
 
 
 @dataclass(frozen=True)
@@ -69,6 +81,8 @@ def run(variants: list[str], levels: list[float], device: str, out_json=None) ->
                     error=r["error"],
                     t_max_over_D0_U=r["t_max_over_D0_U"],
                     pieces_at_max=r["pieces_at_max"],
+                    all_liquid_beta_at_max=r["all_liquid_beta_at_max"],
+                    all_liquid_beta_max=r["all_liquid_beta_max"],
                     steps=r["steps"],
                     time_s=r["time_s"],
                     status="ok",
