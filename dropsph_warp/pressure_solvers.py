@@ -308,7 +308,6 @@ class ConjugateGradientSolver(_CapturedSolve):
     def solve(self, op: PressureOperator, rhs: wp.array, diag: wp.array, pressure: wp.array) -> SolveResult:
         if self.fused:
             self._solve_on_device(op, rhs, diag, pressure)
-            op.set_dirichlet(rhs, pressure)
             ctrl, rel = self._ctrl.numpy(), float(self._rel.numpy()[0])
             return SolveResult(int(ctrl[1]), rel, rel <= self.tolerance)
         n = op.n
@@ -357,7 +356,6 @@ class ConjugateGradientSolver(_CapturedSolve):
 
         if self.fused:
             self._solve_on_device(op, rhs, diag, pressure)
-            op.set_dirichlet(rhs, pressure)
             wp.launch(
                 stk.jacobi_finish, dim=1, inputs=[self._ctrl, self._rel, float(self.tolerance)],
                 outputs=[scalars, flags], device=self.device,
@@ -415,7 +413,8 @@ class ConjugateGradientSolver(_CapturedSolve):
         the operator, d.Ad's tile sums, alpha, the step with r.r's and r.z's tile sums, the check with beta, the
         new direction. In a capture the loop is a ``capture_while`` node; outside one Warp runs the same loop
         reading the condition back once an iteration (the host-driven solve: the same launches, the same
-        iterates). Leaves the count in ``_ctrl[1]`` and the relative residual in ``_rel``."""
+        iterates); then p_D on the Dirichlet rows. Leaves the count in ``_ctrl[1]``, the relative residual in
+        ``_rel``."""
         from .kernels import cg_fused as cf
         from .kernels import reductions as rk
 
@@ -444,6 +443,7 @@ class ConjugateGradientSolver(_CapturedSolve):
 
         self._start_on_device(op, rhs, diag, pressure)
         wp.capture_while(ctrl[0:1], body)
+        op.set_dirichlet(rhs, pressure)
 
 
 def make_pressure_solver(numerics, device: str, fixed_iterations: int | None = None):

@@ -269,14 +269,10 @@ def _make_apply_ppe_operator(rows: bool):
             end = start + neighbor_count[i] * params.neighbor_stride
             while k < end:
                 j = neighbor_index[k]
-                if j < params.fluid_count:
+                if j < params.fluid_count:  # p_j = 0 on a Dirichlet row (the solvers keep it there): no flag
                     rij = xi - particle_x[j]
                     r = wp.length(rij)
-                    a = ppe_coefficient(rij, r, params)
-                    pj = float(0.0)
-                    if particle_free_surface[j] == 0 or ghost:
-                        pj = pressure[j]
-                    acc += a * (pi - pj)
+                    acc += ppe_coefficient(rij, r, params) * (pi - pressure[j])
                 k += stride * params.neighbor_stride
         if wp.static(rows):
             acc = wp.tile_extract(wp.tile_sum(wp.tile(acc)), 0)
@@ -329,6 +325,7 @@ def _make_solve_jacobi_sweep(rows: bool):
             while k < end:
                 j = neighbor_index[k]
                 if j < params.fluid_count:
+                    # a Dirichlet neighbour's p_j is 0 (the solvers keep it there): skip its a_ij's arithmetic
                     if particle_free_surface[j] == 0 or ghost:
                         rij = xi - particle_x[j]
                         r = wp.length(rij)
@@ -354,10 +351,10 @@ solve_jacobi_sweep, solve_jacobi_sweep_plain = row_kernel_pair(_make_solve_jacob
 # recomputing a_ij in every pass; faster where arithmetic, not memory, bounds a pass (the CPU device).
 #
 # The solvers keep the Dirichlet rows of the vector they iterate at zero (``zero_dirichlet_rows`` at the start, the
-# sweeps and CG's zero direction keep them there, ``set_dirichlet_rows`` writes p_D at the end), so these two read
-# p_j of every fluid neighbour without its free-surface flag: the same sums as the masked loop of the recomputing
-# forms, bit for bit, one gather a pair fewer (2x on the CPU device, 1.2x on an H200; bench_ppe_operator.py).  Four
-# entries' loads are issued before their adds (the same order of adds), for more loads in flight per thread.
+# sweeps and CG's zero direction keep them there, ``set_dirichlet_rows`` writes p_D at the end), so the operators
+# read p_j of every fluid neighbour without its free-surface flag (session 24's masked loops' sums bit for bit, one
+# gather a pair fewer: 2x on the CPU device, 1.2x on an H200; bench_ppe_operator.py).  The cached thread forms issue
+# four entries' loads before their adds (the same order of adds), for more loads in flight per thread.
 
 
 @wp.func
