@@ -50,67 +50,47 @@ COLUMNS = [
 ]
 
 
-@wp.kernel
-def operator_masked(
-    particle_free_surface: wp.array(dtype=wp.int32),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    ppe_coefficient_cache: wp.array(dtype=float),
-    params: SphParams,
-    ppe_ghost: wp.array(dtype=float),
-    pressure: wp.array(dtype=float),
-    result: wp.array(dtype=float),
-):
-    # session 24's apply_ppe_operator_cached (a thread kernel then)
-    i = wp.tid()
-    pi = pressure[i]
-    ghost = params.ghost_fill != 0
-    if particle_free_surface[i] != 0 and not ghost:
-        result[i] = pi
-        return
-    acc = float(0.0)
-    start = neighbor_start[i]
-    for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
-        j = neighbor_index[k]
-        if j < params.fluid_count:
-            pj = float(0.0)
-            if particle_free_surface[j] == 0 or ghost:
-                pj = pressure[j]
-            acc += ppe_coefficient_cache[k] * (pi - pj)
-    if ghost:
-        acc += ppe_ghost[i] * pi
-    result[i] = acc
+def _make_reference_operator(masked: bool):
+    # session 24's apply_ppe_operator_cached (a thread kernel then; masked), and the same loop without the
+    # neighbour's flag, one entry at a time (unmasked)
+    def operator(
+        particle_free_surface: wp.array(dtype=wp.int32),
+        neighbor_start: wp.array(dtype=wp.int32),
+        neighbor_count: wp.array(dtype=wp.int32),
+        neighbor_index: wp.array(dtype=wp.int32),
+        ppe_coefficient_cache: wp.array(dtype=float),
+        params: SphParams,
+        ppe_ghost: wp.array(dtype=float),
+        pressure: wp.array(dtype=float),
+        result: wp.array(dtype=float),
+    ):
+        i = wp.tid()
+        pi = pressure[i]
+        ghost = params.ghost_fill != 0
+        if particle_free_surface[i] != 0 and not ghost:
+            result[i] = pi
+            return
+        acc = float(0.0)
+        start = neighbor_start[i]
+        for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
+            j = neighbor_index[k]
+            if j < params.fluid_count:
+                pj = float(0.0)
+                if wp.static(masked):
+                    if particle_free_surface[j] == 0 or ghost:
+                        pj = pressure[j]
+                else:
+                    pj = pressure[j]
+                acc += ppe_coefficient_cache[k] * (pi - pj)
+        if ghost:
+            acc += ppe_ghost[i] * pi
+        result[i] = acc
+
+    return wp.kernel(operator, name="operator_masked" if masked else "operator_unmasked")
 
 
-@wp.kernel
-def operator_unmasked(
-    particle_free_surface: wp.array(dtype=wp.int32),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    ppe_coefficient_cache: wp.array(dtype=float),
-    params: SphParams,
-    ppe_ghost: wp.array(dtype=float),
-    pressure: wp.array(dtype=float),
-    result: wp.array(dtype=float),
-):
-    # the masked loop without the neighbour's flag, one entry at a time
-    i = wp.tid()
-    pi = pressure[i]
-    ghost = params.ghost_fill != 0
-    if particle_free_surface[i] != 0 and not ghost:
-        result[i] = pi
-        return
-    acc = float(0.0)
-    start = neighbor_start[i]
-    for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
-        j = neighbor_index[k]
-        if j < params.fluid_count:
-            acc += ppe_coefficient_cache[k] * (pi - pressure[j])
-    if ghost:
-        acc += ppe_ghost[i] * pi
-    result[i] = acc
+operator_masked = _make_reference_operator(True)
+operator_unmasked = _make_reference_operator(False)
 
 
 @wp.kernel

@@ -18,16 +18,13 @@ import json
 import sys
 import time
 
-import numpy as np
-
 from benchmarks.common import RESULTS, device_name, init_device, source_commit, write_json
 
 
 def trace(level: float, until: float, device: str, graph: bool = True, log=print) -> list[dict]:
     """Rows of the impact at R/dx ``level`` to ``until`` D0/U, one per 0.05 D0/U (ISPH CG 1e-4)."""
-    from benchmarks.frontier.cases import IMPACT_D0, impact_parameters, impact_simulation
+    from benchmarks.frontier.cases import IMPACT_D0, impact_parameters, impact_simulation, impact_spreads
     from benchmarks.frontier.sweep import BASE, GRAPH
-    from dropsph_warp.metrics import connected_components, spread_diameter
 
     t_unit = IMPACT_D0 / impact_parameters()["U"]
     dx = 0.5 * IMPACT_D0 / level
@@ -36,20 +33,14 @@ def trace(level: float, until: float, device: str, graph: bool = True, log=print
     t0 = time.perf_counter()
     while sim.time < until * t_unit - 1e-12:
         sim.advance(0.05 * t_unit)
-        x = sim.positions()
-        labels, sizes = connected_components(x, 1.5 * dx)
-        order = np.argsort(sizes)[::-1]
-        body = labels == int(order[0])
-        spread = {
-            name: spread_diameter(pts, (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), dx, band=2.0, dimension=3) / IMPACT_D0
-            for name, pts in (("beta_body", x[body]), ("beta_all", x))
-        }
+        d_body, d_all, sizes = impact_spreads(sim.positions(), dx)  # the frontier's measurement
         row = {
             "t_over_D0_U": round(sim.time / t_unit, 4),
-            **spread,
+            "beta_body": d_body / IMPACT_D0,
+            "beta_all": d_all / IMPACT_D0,
             "pieces": int(len(sizes)),
-            "body_fraction": float(sizes[order[0]]) / max(len(x), 1),
-            "second_piece": int(sizes[order[1]]) if len(sizes) > 1 else 0,
+            "body_fraction": float(sizes[0]) / max(int(sizes.sum()), 1),
+            "second_piece": int(sizes[1]) if len(sizes) > 1 else 0,
             "steps": sim.steps,
             "wall_s": time.perf_counter() - t0,
         }

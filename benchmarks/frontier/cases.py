@@ -307,6 +307,20 @@ def dt_limits(sim, dx: float, speed: float) -> dict:
     }
 
 
+def impact_spreads(x: np.ndarray, dx: float) -> tuple[float, float, np.ndarray]:
+    """The impact's spread diameters [m] within 2 dx of the plate (the plane y = 0): of the largest connected piece
+    (particles within 1.5 dx: the drop, not what a thin sheet sheds) and of all the liquid (a rim that tears off
+    leaves the body but spreads on); and the pieces' sizes, largest first."""
+    from dropsph_warp.metrics import connected_components, spread_diameter
+
+    labels, sizes = connected_components(x, 1.5 * dx)
+    order = np.argsort(-np.asarray(sizes), kind="stable")  # ties: the first piece leads, as np.argmax picks
+    body = labels == int(order[0])
+    plane = ((0.0, 0.0, 0.0), (0.0, 1.0, 0.0))
+    d_body = spread_diameter(x[body], *plane, dx, band=2.0, dimension=3)
+    return d_body, spread_diameter(x, *plane, dx, band=2.0, dimension=3), np.asarray(sizes)[order]
+
+
 def impact(config: Config, level: float, device: str, dim: int = 3) -> dict:
     """3D drop D0 = 4 mm onto a plate (theta 90 deg, no wetting force) at We = 50, Re = 200 (K = sqrt(We) Re^1/4
     = 26.6 < 57.7: deposition); beta_max = max spread diameter (of the largest connected droplet, particles
@@ -314,7 +328,6 @@ def impact(config: Config, level: float, device: str, dim: int = 3) -> dict:
     the middle of the correlations' band; stops 0.5 D0/U after the maximum or at 2.5 D0/U. Beside it the spread of all
     the liquid in that band, at the body's maximum and the largest until the stop (``all_liquid_beta_*``: a torn-off
     rim leaves the body, not the plate; benchmarks/impact_body_trace.py traces both)."""
-    from dropsph_warp.metrics import connected_components, spread_diameter
 
     prm = impact_parameters()
     dx = 0.5 * IMPACT_D0 / level
@@ -361,11 +374,7 @@ def impact(config: Config, level: float, device: str, dim: int = 3) -> dict:
                 "radius_over_dx": float(math.hypot(x[k, 0], x[k, 2]) / dx),
                 "free_surface": bool(sim.free_surface()[k]),
             }
-        labels, sizes = connected_components(x, 1.5 * dx)  # the drop, not the particles a thin sheet sheds
-        body = labels == int(np.argmax(sizes))
-        d = spread_diameter(x[body], (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), dx, band=2.0, dimension=3)
-        # beside it, all the liquid in the plate's band: a rim that tears off leaves the body but spreads on
-        d_all = spread_diameter(x, (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), dx, band=2.0, dimension=3)
+        d, d_all, sizes = impact_spreads(x, dx)
         all_best = max(all_best, d_all)
         if d > best:
             best, t_best = d, sim.time
