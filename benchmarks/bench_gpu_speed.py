@@ -274,6 +274,20 @@ def _use_form(sim, start: dict, use_rows: bool, cache: bool, sliced: bool):
     return sim._state, sim._next
 
 
+def _launches_per_step(sim) -> int:
+    """Kernels (and copies) one eager step of ``sim``'s current form launches on its device (activity records)."""
+    import warp as wp
+
+    if not wp.get_device(sim.device).is_cuda:
+        return 0
+    sim.step()
+    _sync(sim.device)
+    wp.timing_begin(cuda_filter=wp.TIMING_ALL)
+    sim.step()
+    _sync(sim.device)
+    return len(wp.timing_end())
+
+
 def _time_frames(sim, graph: dict, start: dict, device, steps: int = 40) -> dict:
     """Whole frames through ``Solver.run_frame`` (the path of ``Simulation(graph=True)``: the frame's step
     loop in one graph where CUDA instantiates it, else a graph per step with a host check) in the fastest
@@ -301,6 +315,13 @@ def _time_frames(sim, graph: dict, start: dict, device, steps: int = 40) -> dict
             "frame_step_ms": wall / max(taken, 1) * 1e3,
             "frame_steps_per_s": taken / wall,
         }
+        # the same form's kernels one by one (eager steps, CUDA activity timing): what the frame loop's time is made
+        # of, and by the gap to frame_step_ms what the graph's launches cost
+        sim.load_state_dict(start)
+        frame_kernels = _kernel_breakdown(sim)
+        out["frame_kernel_ms_per_step"] = frame_kernels
+        out["frame_kernel_sum_ms"] = sum(frame_kernels.values())
+        out["frame_kernel_launches_per_step"] = _launches_per_step(sim)
     except Exception as exc:  # noqa: BLE001  report it, keep the replay numbers
         out = {"frame_error": f"{type(exc).__name__}: {exc}"}
     solver.graph_mode = None
@@ -724,6 +745,8 @@ def main(argv=None) -> int:
         "frame_steps",
         "frame_step_ms",
         "frame_steps_per_s",
+        "frame_kernel_sum_ms",
+        "frame_kernel_launches_per_step",
     ]
     print(markdown_table([r for r in rows if r.get("engine") == "new"], frames))
     cols2 = [
@@ -751,6 +774,12 @@ def main(argv=None) -> int:
         print(f"kernel ms per eager step at N = {big['fluid']}:")
         for k, v in list(big["kernel_ms_per_step"].items())[:25]:
             print(f"  {k:<40} {v:8.3f}")
+    for r in sorted(new.values(), key=lambda r: r["fluid"]):
+        if "frame_kernel_ms_per_step" in r:
+            form = r["frame_form"] + (", cell grid" if r["frame_cell_grid"] else "")
+            print(f"kernel ms per eager step in the frame form ({form}) at N = {r['fluid']}:")
+            for k, v in list(r["frame_kernel_ms_per_step"].items())[:30]:
+                print(f"  {k:<40} {v:8.4f}")
     return 0
 
 
