@@ -139,16 +139,24 @@ def _used(device) -> int:
     return d.total_memory - d.free_memory if d.is_cuda else 0
 
 
-# graph variants timed per size: (name, row kernels, a_ij cache)
-# graph forms timed at every size: (name, row kernels, a_ij cache, sliced neighbour rows)
+# graph forms timed at every size: (name, row kernels, a_ij cache, sliced neighbour rows, one-pass fixed-width
+# neighbour build); the *_2pass forms build the list as count -> scan -> fill (the engine before session 26)
 VARIANTS = (
-    ("rows", True, False, False),
-    ("rows_cached", True, True, False),  # session 25: the a_ij cache read by a block of lanes per row
-    ("threads", False, False, False),
-    ("threads_sliced", False, False, True),
-    ("threads_cached", False, True, False),
-    ("threads_cached_sliced", False, True, True),
+    ("rows", True, False, False, True),
+    ("rows_cached", True, True, False, True),  # session 25: the a_ij cache read by a block of lanes per row
+    ("threads", False, False, False, True),
+    ("threads_sliced", False, False, True, True),
+    ("threads_cached", False, True, False, True),
+    ("threads_cached_sliced", False, True, True, True),
+    ("rows_cached_2pass", True, True, False, False),
+    ("threads_cached_sliced_2pass", False, True, True, False),
 )
+FORMS = {name: form for name, *form in VARIANTS}
+
+
+def _production(graph: dict) -> str:
+    """The fastest of the timed forms that build the list in one pass (the engine's own)."""
+    return min((v for v in graph if FORMS[v][3]), key=graph.get)
 
 
 # -- roles (each in its own process) -------------------------------------------------------------
@@ -196,11 +204,11 @@ def role_new(sizes, device, folder: Path, dump: Path | None, term_savings: bool 
         pairs = int(solver.neighbors.count.numpy().sum())
         slots = {}
         start = sim.state_dict()  # every form is timed from this same state (the drop spreads as it runs)
-        for variant, use_rows, cache, sliced in VARIANTS:
+        for variant, *form in VARIANTS:
             if graph_error is not None:
                 break
             try:
-                a, b = _use_form(sim, start, use_rows, cache, sliced)
+                a, b = _use_form(sim, start, *form)
                 solver.launch_steps(a, b, 1)  # capture
 
                 def replay(a=a, b=b, solver=solver, chunk=chunk):
@@ -214,7 +222,7 @@ def role_new(sizes, device, folder: Path, dump: Path | None, term_savings: bool 
         frame = _time_frames(sim, graph, start, device) if graph_error is None and graph else {}
         _sync(device)
         used1 = _used(device)
-        best = min(graph.values(), default=(math.nan, 0))
+        best = graph[_production(graph)] if graph else (math.nan, 0)
         graph_s, graph_steps = best
         x = a.particle_x.numpy()[: sim.fluid_count]
         row = {
@@ -223,17 +231,18 @@ def role_new(sizes, device, folder: Path, dump: Path | None, term_savings: bool 
             "fluid": sim.fluid_count,
             "boundary": sim.model.boundary_count,
             "neighbors_per_fluid": pairs / max(sim.fluid_count, 1),
-            "sliced_slots_per_pair": _ratio(*slots.get("threads_sliced", (math.nan, 1))),
+            "sliced_slots_per_pair": _ratio(*slots.get("threads_cached_sliced_2pass", (math.nan, 1))),
+            "fixed_sliced_slots_per_pair": _ratio(*slots.get("threads_cached_sliced", (math.nan, 1))),
             "graph_step_ms": graph_s * 1e3,
             "graph_steps_per_s": 1.0 / graph_s,
             "graph_particle_steps_per_s": sim.fluid_count / graph_s,
-            "graph_rows_step_ms": graph.get("rows", (math.nan,))[0] * 1e3,
-            "graph_rows_cached_step_ms": graph.get("rows_cached", (math.nan,))[0] * 1e3,
-            "graph_threads_step_ms": graph.get("threads", (math.nan,))[0] * 1e3,
-            "graph_threads_sliced_step_ms": graph.get("threads_sliced", (math.nan,))[0] * 1e3,
-            "graph_threads_cached_step_ms": graph.get("threads_cached", (math.nan,))[0] * 1e3,
-            "graph_threads_cached_sliced_step_ms": graph.get("threads_cached_sliced", (math.nan,))[0] * 1e3,
-            "graph_best": min(graph, key=graph.get) if graph else None,
+            **{f"graph_{v}_step_ms": graph.get(v, (math.nan,))[0] * 1e3 for v in FORMS},
+            # the one-pass build against count -> scan -> fill, in the same form, same state, same call
+            **{
+                f"one_pass_speedup_{v}": graph.get(f"{v}_2pass", (math.nan,))[0] / graph.get(v, (math.nan,))[0]
+                for v in ("rows_cached", "threads_cached_sliced")
+            },
+            "graph_best": _production(graph) if graph else None,
             **frame,
             "eager_step_ms": eager_s * 1e3,
             "eager_particle_steps_per_s": sim.fluid_count / eager_s,
@@ -264,13 +273,14 @@ def role_new(sizes, device, folder: Path, dump: Path | None, term_savings: bool 
     return rows
 
 
-def _use_form(sim, start: dict, use_rows: bool, cache: bool, sliced: bool):
+def _use_form(sim, start: dict, use_rows: bool, cache: bool, sliced: bool, fixed: bool = True):
     """Restore the start state and switch the solver to one kernel form; the (a, b) states to step."""
     sim.load_state_dict(start)
     solver = sim.solver
     solver.set_row_kernels(use_rows)
     solver.set_sliced_neighbors(sliced)
     solver.set_coefficient_cache(cache)
+    solver.set_fixed_width_neighbors(fixed)
     return sim._state, sim._next
 
 
@@ -294,10 +304,9 @@ def _time_frames(sim, graph: dict, start: dict, device, steps: int = 40) -> dict
     replay form, from the same start state: ms per step over about ``steps`` adaptive steps, after one
     frame of capture."""
     solver = sim.solver
-    best = min(graph, key=graph.get)
-    use_rows, cache, sliced = {v: (r, c, s) for v, r, c, s in VARIANTS}[best]
+    best = _production(graph)
     try:
-        a, b = _use_form(sim, start, use_rows, cache, sliced)
+        a, b = _use_form(sim, start, *FORMS[best])
         solver.graph_mode = None
         dt = float(sim.last_step.dt) if sim.last_step is not None else 1.0e-5
         solver.run_frame(a, b, 0.0, 3.0 * dt)  # capture and first launch
@@ -757,6 +766,10 @@ def main(argv=None) -> int:
         "graph_threads_sliced_step_ms",
         "graph_threads_cached_step_ms",
         "graph_threads_cached_sliced_step_ms",
+        "graph_rows_cached_2pass_step_ms",
+        "graph_threads_cached_sliced_2pass_step_ms",
+        "one_pass_speedup_rows_cached",
+        "one_pass_speedup_threads_cached_sliced",
         "graph_best",
         "sliced_slots_per_pair",
     ]

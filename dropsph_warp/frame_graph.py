@@ -74,16 +74,27 @@ class FrameGraphSolver:
         nb = self.neighbors
         if nb.cell_grid == on:
             return
-        new = self._neighbor_list(sliced=nb.sliced, cell_grid=on)
+        new = self._neighbor_list(sliced=nb.sliced, cell_grid=on, fixed_width=nb.fixed_width)
         new.row_kernels = nb.row_kernels
         new.reserve(self.model.particle_count, nb.index.shape[0])
         self.neighbors = new
         self._graphs.clear()
 
     def _neighbor_list(self, **layout) -> NeighborList:
+        # the one-pass fixed-width build where the build runs in parallel (a GPU), unless told otherwise
+        layout.setdefault("fixed_width", wp.get_device(self.device).is_cuda)
         return NeighborList(
             self.spec.support_radius, self.spec.dimension, self.device, grid_dim=grid_dim_for(self.spec), **layout
         )
+
+    def set_fixed_width_neighbors(self, on: bool) -> None:
+        """Build the neighbour list in one pass at fixed row places (True) or count -> scan -> fill (False): the
+        same rows in the same order, so the same results (drops captured graphs)."""
+        nb = self.neighbors
+        if nb.fixed_width != on:
+            nb.fixed_width = on
+            nb.total = 0
+            self._graphs.clear()
 
     def graph_supported(self) -> str | None:
         """None if :meth:`run_frame` can run this scene, else why not (CUDA graphs on the GPU; Warp's API
@@ -164,7 +175,7 @@ class FrameGraphSolver:
         nb.build(state_in.particle_x, n, check)
         if self.launched is not None:
             self.launched += nb.kernel_names()
-            if check is not None:
+            if check is not None and nb.check_kernel_name() is not None:
                 self.launched.append(nb.check_kernel_name())
         lists = [nb.start, nb.count, nb.index]
         density = self._summation_density(state_out)

@@ -11,13 +11,18 @@ from .kernels import neighbors as nk
 from .reductions import make_scan
 
 
-def neighbor_kernel_names(sliced: bool, serial: bool = False, cell_grid: bool = False) -> tuple[str, ...]:
+def neighbor_kernel_names(
+    sliced: bool, serial: bool = False, cell_grid: bool = False, fixed_width: bool = False
+) -> tuple[str, ...]:
     """The kernels a list build launches, in order, for the compact (False) or sliced (True) layout;
-    ``serial``: the CPU device's one-pass compact build; ``cell_grid``: from a :class:`CellGrid`."""
+    ``serial``: the CPU device's one-pass compact build; ``cell_grid``: from a :class:`CellGrid`;
+    ``fixed_width``: the one-pass fixed-width build (the GPU's)."""
     if serial and not sliced and not cell_grid:
         return ("build_neighbors_serial",)
     suffix = "_cells" if cell_grid else ""
     grid = CellGrid.kernel_names if cell_grid else ()
+    if fixed_width:
+        return (*grid, "fill_fixed_neighbors" + suffix, "finish_fixed_rows")
     count, fill = "count_neighbors" + suffix, "fill_neighbors" + suffix
     if sliced:
         return (*grid, count, "size_neighbor_slices", "array_scan", "start_neighbor_slices", fill)
@@ -43,8 +48,11 @@ class NeighborList:
     slices of ``NEIGHBOR_SLICE`` (stride 32, for the GPU's thread kernels; kernels/neighbors.py).  Both
     hold the same rows in the same order.  Kernels read the stride from ``SphParams.neighbor_stride``.
     On the CPU device compact rows are built in one pass (``serial``, None = on the CPU: the same rows and
-    starts, half the grid queries).  ``grid_dim``: hash-grid cells per axis (default 128 in 3D, 512 in 2D; any size of
-    at least 3 gives the same rows in the same order, a small one a smaller table to clear every build).
+    starts, half the grid queries).  ``fixed_width`` (where the build is not serial): each row at a place
+    fixed by its index and the list's width (the longest row plus headroom), so one pass builds it with no
+    count pass and no scan; the same rows in the same order.  ``grid_dim``: hash-grid cells per axis (default
+    128 in 3D, 512 in 2D; any size of at least 3 gives the same rows in the same order, a small one a smaller
+    table to clear every build).
     """
 
     def __init__(
@@ -56,14 +64,20 @@ class NeighborList:
         sliced: bool = False,
         serial: bool | None = None,
         cell_grid: bool = False,
+        fixed_width: bool = False,
     ):
         self.radius = radius
+        self.fixed_width = fixed_width
         self.device = device
         self.sliced = sliced
         self.row_kernels = False  # the CellGrid build as row kernels (a block of lanes per particle; set by the solver)
         self._row_build = None  # None: not yet checked against the thread form; then whether it matched
         self._serial = wp.get_device(device).is_cpu if serial is None else serial
         self._total = wp.zeros(1, dtype=wp.int32, device=device)  # the serial build's entry count
+        self._needed = wp.zeros(1, dtype=wp.int32, device=device)  # the fixed-width build's (host path)
+        from .kernels import step as stk
+
+        self._flags = wp.zeros(stk.FLAG_COUNT, dtype=wp.int32, device=device)  # finish_fixed_rows' (host path)
         self.slice_size = wp.zeros(0, dtype=wp.int32, device=device)
         self.slice_start = wp.zeros(0, dtype=wp.int32, device=device)
         g = grid_dim or (128 if dimension == 3 else 512)
@@ -83,9 +97,27 @@ class NeighborList:
         thread, so never on a GPU)."""
         return self._serial and not self.sliced and not self.cell_grid
 
-    def check_kernel_name(self) -> str:
-        """The kernel that checks the list's capacity in a host-sync-free build."""
+    @property
+    def fixed(self) -> bool:
+        """Whether :meth:`build` runs the one-pass fixed-width build."""
+        return self.fixed_width and not self.serial
+
+    def check_kernel_name(self) -> str | None:
+        """The kernel that checks the list's capacity in a host-sync-free build (None: the build's own)."""
+        if self.fixed:
+            return None  # finish_fixed_rows, in kernel_names()
         return "check_neighbor_total" if self.serial else "check_neighbor_capacity"
+
+    def padded_rows(self, fluid_count: int) -> int:
+        """Rows of the fixed-width layout: ``fluid_count``, whole slices of NEIGHBOR_SLICE when sliced."""
+        if not self.sliced:
+            return fluid_count
+        return (fluid_count + nk.NEIGHBOR_SLICE - 1) // nk.NEIGHBOR_SLICE * nk.NEIGHBOR_SLICE
+
+    def width(self, fluid_count: int) -> int:
+        """Slots a row has in the fixed-width layout for ``fluid_count`` rows (what the list's size allows)."""
+        rows = self.padded_rows(fluid_count)
+        return self.index.shape[0] // rows if rows > 0 else 0
 
     @property
     def stride(self) -> int:
@@ -95,6 +127,9 @@ class NeighborList:
     def slots_in_use(self) -> int:
         """Entries the latest build laid out, padding included (read from the device: also after a graph
         replay, which does not update ``total``)."""
+        if self.fixed:
+            count = self.count.numpy()
+            return int(count.max(initial=0)) * self.padded_rows(count.shape[0])
         sizes, offsets = self._extents()
         if sizes.shape[0] == 0:
             return 0
@@ -110,7 +145,7 @@ class NeighborList:
 
     def kernel_names(self) -> list[str]:
         """What :meth:`build` launches, in order (the step plan's names)."""
-        return list(neighbor_kernel_names(self.sliced, self.serial, self.cell_grid))
+        return list(neighbor_kernel_names(self.sliced, self.serial, self.cell_grid, self.fixed))
 
     def reserve(self, point_count: int, capacity: int) -> None:
         """Preallocate the grid for ``point_count`` points and the list for ``capacity`` entries (before a
@@ -142,6 +177,9 @@ class NeighborList:
         self.grid.build(particle_x, self.radius)
         if self.serial:
             self._build_serial(particle_x, fluid_count, check)
+            return
+        if self.fixed:
+            self._build_fixed(particle_x, fluid_count, check)
             return
         if self.cell_grid:
             count_kernel, grid_args = ck.count_neighbors_cells, self.grid.query_args()
@@ -179,6 +217,40 @@ class NeighborList:
             fill_kernel, inputs = nk.fill_neighbors, [self.grid.id, particle_x, self.radius, *row_args]
         self._launch(fill_kernel, fluid_count, inputs, [self.index, self.count])
 
+    def _build_fixed(self, particle_x: wp.array, fluid_count: int, check) -> None:
+        """The one-pass build (fill at fixed places, then finish_fixed_rows). Host path: read the width the
+        rows needed back and, if the list was too narrow (the first build: it has no width yet), widen it and
+        fill again. Graph path (``check`` = (needed, flags)): the rows that did not fit are emptied, needed[0]
+        gets the slots the layout needs and flags the overflow error, for the caller to widen the list."""
+        if fluid_count == 0:
+            self.total = 0
+            return
+        rows = self.padded_rows(fluid_count)
+        needed, flags = (self._needed, self._flags) if check is None else check
+        from .kernels import step as stk
+
+        for _attempt in range(2):
+            width = self.width(fluid_count)
+            if self.cell_grid:
+                fill_kernel, inputs = ck.fill_fixed_neighbors_cells, [particle_x, self.radius, *self.grid.query_args()]
+            else:
+                fill_kernel, inputs = nk.fill_fixed_neighbors, [self.grid.id, particle_x, self.radius]
+            self._launch(fill_kernel, fluid_count, [*inputs, self.stride, width], [self.start, self.index, self.count])
+            needed.zero_()
+            wp.launch(
+                nk.finish_fixed_rows,
+                dim=min(fluid_count, nk.FINISH_THREADS),
+                inputs=[fluid_count, width, rows, stk.ERROR, stk.ERROR_NEIGHBORS],
+                outputs=[self.count, needed, flags],
+                device=self.device,
+            )
+            if check is not None:
+                return
+            self.total = int(needed.numpy()[0])
+            if not self._fit(self.total, fixed=True):
+                return
+        raise RuntimeError(f"neighbour list: {self.total} slots needed after widening to {self.index.shape[0]}")
+
     def _launch(self, kernel, n: int, inputs: list, outputs: list) -> None:
         """A list-building kernel: the CellGrid's in row form when ``row_kernels`` (they have one, and it has not
         failed :meth:`check_row_build`), else the thread form."""
@@ -198,10 +270,10 @@ class NeighborList:
             return self._rows_in_use()
         self._row_build = True
         self.build(particle_x, fluid_count)
-        rows = [a.numpy().copy() for a in (self.start, self.count)] + [self.index.numpy()[: self.total].copy()]
+        rows = [a.numpy().copy() for a in (self.start, self.count)] + [self.entries()]
         self._row_build = False
         self.build(particle_x, fluid_count)
-        threads = [a.numpy() for a in (self.start, self.count)] + [self.index.numpy()[: self.total]]
+        threads = [a.numpy() for a in (self.start, self.count)] + [self.entries()]
         self._row_build = all(np.array_equal(r, t) for r, t in zip(rows, threads, strict=True))
         if not self._row_build:
             import warnings
@@ -214,10 +286,16 @@ class NeighborList:
             )
         return self._row_build
 
-    def _fit(self, total: int) -> bool:
+    def _fit(self, total: int, fixed: bool = False) -> bool:
         """Grow the list to hold ``total`` entries, if it cannot; True if it grew (host path only)."""
         if self.index.shape[0] >= total:
             return False
+        if fixed:
+            # total = longest row x rows: rows 1/8 + 4 slots longer (a row gains a few neighbours a step at most)
+            rows = self.padded_rows(self.count.shape[0])
+            longest = total // rows
+            self.index = wp.zeros(rows * (longest + longest // 8 + 4), dtype=wp.int32, device=self.device)
+            return True
         # 25% headroom so the list is not reallocated every step as a drop spreads.
         self.index = wp.zeros(int(total * 1.25) + 16, dtype=wp.int32, device=self.device)
         return True
@@ -247,6 +325,15 @@ class NeighborList:
     def as_sets(self) -> list[set[int]]:
         """The lists on the host as one set per fluid particle (for tests)."""
         return [set(row.tolist()) for row in self.rows()]
+
+    def entries(self) -> np.ndarray:
+        """Every row's entries on the host, row after row (padding left out)."""
+        start, count, index = self.start.numpy(), self.count.numpy(), self.index.numpy()
+        if count.shape[0] == 0:
+            return np.zeros(0, dtype=np.int32)
+        m = np.arange(int(count.max(initial=0)))
+        slots = start[:, None] + self.stride * m[None, :]
+        return index[slots[m[None, :] < count[:, None]]]
 
     def rows(self) -> list[np.ndarray]:
         """The lists on the host as one array per fluid particle, in list order (for tests)."""

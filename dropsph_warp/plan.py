@@ -66,7 +66,8 @@ def step_plan(spec: SceneSpec, sliced_neighbors: bool = False, cpu: bool = True)
 
     sliced_neighbors: the neighbour list's layout (the solver slices it on a GPU with thread kernels,
     :class:`dropsph_warp.neighbors.NeighborList`); the CPU and the GPU's row kernels use compact rows.
-    cpu: the CPU device, which builds compact rows in one serial pass (a GPU: count, scan, fill) and runs CG's
+    cpu: the CPU device, which builds compact rows in one serial pass (a GPU: one pass at fixed row places,
+    :class:`dropsph_warp.neighbors.NeighborList`) and runs CG's
     plain loop (a GPU: its fused form, kernels/cg_fused.py)."""
     from .neighbors import neighbor_kernel_names
     from .terms import active_terms
@@ -74,8 +75,11 @@ def step_plan(spec: SceneSpec, sliced_neighbors: bool = False, cpu: bool = True)
     layout = "rows interleaved in warp-wide slices" if sliced_neighbors else "compact rows (CSR)"
     if cpu and not sliced_neighbors:
         layout += ", one serial pass"
+    elif not cpu:
+        layout += ", one pass at fixed row places"
+    names = neighbor_kernel_names(sliced_neighbors, cpu, fixed_width=not cpu)
     stages = [
-        PlanStage("neighbors", neighbor_kernel_names(sliced_neighbors, cpu), f"hash grid -> neighbour list, {layout}"),
+        PlanStage("neighbors", names, f"hash grid -> neighbour list, {layout}"),
         PlanStage("geometry", ("compute_geometry",), "density, div r, colour gradient, renormalisation"),
         PlanStage(
             "free_surface",

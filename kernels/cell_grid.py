@@ -20,7 +20,7 @@ counts (cell_start) -> ``scatter_points`` (atomic cursor per slot: an arbitrary 
 
 import warp as wp
 
-from .neighbors import append_entry, is_neighbor
+from .neighbors import append_entry, fixed_row_start, is_neighbor
 from .params import row_kernel_pair
 
 wp.set_module_options({"enable_backward": False})
@@ -264,6 +264,66 @@ def _fill_neighbors_cells(rows: bool):
     return fill_neighbors_cells
 
 
+def _fill_fixed_neighbors_cells(rows: bool):
+    # fill_fixed_neighbors from this grid.  Row form: each lane writes its entries after those of the lanes before
+    # it (a tile scan of their counts) and the row's length is their sum
+    row_wp = wp if rows else None
+
+    def fill_fixed_neighbors_cells(
+        particle_x: wp.array(dtype=wp.vec3),
+        radius: float,
+        cell_width_inv: float,
+        dims: wp.vec3i,
+        cell_start: wp.array(dtype=wp.int32),
+        cell_count: wp.array(dtype=wp.int32),
+        cell_points: wp.array(dtype=wp.int32),
+        stride: int,
+        width: int,
+        # outputs
+        neighbor_start: wp.array(dtype=wp.int32),
+        neighbor_index: wp.array(dtype=wp.int32),
+        neighbor_count: wp.array(dtype=wp.int32),
+    ):
+        if wp.static(rows):
+            i, lane = row_wp.tid()
+            lanes = wp.block_dim()
+        else:
+            i = wp.tid()
+            lane = int(0)
+            lanes = int(1)
+        xi = particle_x[i]
+        r2 = radius * radius
+        lo = query_start(xi, radius, cell_width_inv)
+        box = _lane_cells(xi, radius, cell_width_inv, dims, lo, lane, lanes)
+        nx, nxy, q0, q1 = box[0], box[1], box[2], box[3]
+        first = fixed_row_start(i, width, stride)
+        end = first + width * stride
+        k = first
+        n = int(0)
+        if wp.static(rows):
+            mine = _count_cells(i, xi, r2, q0, q1, lo, nx, nxy, dims, particle_x, cell_start, cell_count, cell_points)
+            lane_counts = wp.tile(mine)
+            k += wp.tile_extract(wp.tile_scan_exclusive(lane_counts), lane) * stride
+            n = wp.tile_extract(wp.tile_sum(lane_counts), 0)
+        for q in range(q0, q1):
+            s = _cell_of(q, lo, nx, nxy, dims)
+            c0 = cell_start[s]
+            for m in range(c0, c0 + cell_count[s]):
+                j = cell_points[m]
+                if is_neighbor(i, j, xi, particle_x[j], r2):
+                    k = append_entry(neighbor_index, k, stride, end, j)
+        if wp.static(not rows):
+            n = (k - first) / stride
+        if lane == 0:
+            neighbor_start[i] = first
+            neighbor_count[i] = n
+
+    return fill_fixed_neighbors_cells
+
+
 # the rows of count_neighbors / fill_neighbors (kernels/neighbors.py: the same test and append), from this grid
 count_neighbors_cells, count_neighbors_cells_plain = row_kernel_pair(_count_neighbors_cells, "count_neighbors_cells")
 fill_neighbors_cells, fill_neighbors_cells_plain = row_kernel_pair(_fill_neighbors_cells, "fill_neighbors_cells")
+fill_fixed_neighbors_cells, fill_fixed_neighbors_cells_plain = row_kernel_pair(
+    _fill_fixed_neighbors_cells, "fill_fixed_neighbors_cells"
+)

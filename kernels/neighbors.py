@@ -2,7 +2,7 @@
 
 count -> exclusive scan (wp.utils.array_scan) -> fill.  Lists hold every particle (fluid or wall)
 within the support radius of a fluid particle, the particle itself excluded.  Two layouts of the same
-rows, in the same order (so every sum over them is the same, bit for bit):
+rows, in the same order (so every sum over them is the same, bit for bit), each placed in one of two ways:
 
 - compact (CSR, stride 1): row i is ``index[start[i] : start[i] + count[i]]``.  Best where one thread
   walks one row alone (the CPU) or a block of lanes walks it together (the GPU's row kernels).
@@ -10,6 +10,11 @@ rows, in the same order (so every sum over them is the same, bit for bit):
   row i at ``start[i] + 32 m``, each slice as wide as its longest row.  A GPU warp of thread kernels then
   reads one contiguous 128-byte line per neighbour step instead of 32 lines ~300 bytes apart (each thread
   streaming its own row thrashes L1 at full occupancy).  The padding is the slice's spread of counts.
+- fixed width (either stride): row i starts at a place fixed by i and the list's width W (``fixed_row_start``),
+  so one pass builds it, ``fill_fixed_neighbors``: no count pass and no scan.  W is the longest row plus
+  headroom (set on the host; ``finish_fixed_rows`` finds the longest row, empties any row that did not fit and
+  flags the step, which the caller repeats with a wider list).  The same rows in the same order again; the
+  slots past a row's end are padding.
 
 On the CPU device (one thread runs a launch's threads in order anyway) the compact list is built in one
 pass, ``build_neighbors_serial``: each row is queried once and appended at a running offset, the same rows
@@ -23,6 +28,7 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})
 
 NEIGHBOR_SLICE = 32  # rows per slice of the sliced layout: one warp
+FINISH_THREADS = 4096  # threads of finish_fixed_rows' grid-stride pass
 
 
 @wp.func
@@ -87,6 +93,73 @@ def fill_neighbors(
             k = append_entry(neighbor_index, k, stride, capacity, j)
     if k - stride >= capacity:
         neighbor_count[i] = 0  # a row that does not fit is emptied: later passes never read past the list
+
+
+@wp.func
+def fixed_row_start(i: int, width: int, stride: int):
+    """Row i's first slot in the fixed-width layout: rows of ``width`` slots one after another (stride 1), or
+    slices of NEIGHBOR_SLICE rows ``width`` entries deep with their rows interleaved (stride NEIGHBOR_SLICE)."""
+    if stride == 1:
+        return i * width
+    return (i / NEIGHBOR_SLICE) * (NEIGHBOR_SLICE * width) + i % NEIGHBOR_SLICE
+
+
+@wp.kernel
+def fill_fixed_neighbors(
+    grid: wp.uint64,
+    particle_x: wp.array(dtype=wp.vec3),
+    radius: float,
+    stride: int,
+    width: int,
+    # outputs
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+):
+    # one pass: row i at its fixed place, at most ``width`` entries written and its full length recorded
+    # (finish_fixed_rows empties the rows that did not fit and reports the width the list needs)
+    i = wp.tid()
+    xi = particle_x[i]
+    first = fixed_row_start(i, width, stride)
+    k = first
+    query = wp.hash_grid_query(grid, xi, radius)
+    j = int(0)
+    r2 = radius * radius
+    while wp.hash_grid_query_next(query, j):
+        if is_neighbor(i, j, xi, particle_x[j], r2):
+            k = append_entry(neighbor_index, k, stride, first + width * stride, j)
+    neighbor_start[i] = first
+    neighbor_count[i] = (k - first) / stride
+
+
+@wp.kernel
+def finish_fixed_rows(
+    row_count: int,
+    width: int,
+    padded_rows: int,
+    error_slot: int,
+    error_code: int,
+    # outputs
+    neighbor_count: wp.array(dtype=wp.int32),
+    needed: wp.array(dtype=wp.int32),
+    flags: wp.array(dtype=wp.int32),
+):
+    # grid-stride over the rows (launched with FINISH_THREADS threads: a few atomics, not one a row): the
+    # longest row gives the slots the layout needs (needed[0] = its length x padded_rows, zeroed before);
+    # a row longer than ``width`` was cut short, so it is emptied and flags[error_slot] = error_code
+    t = wp.tid()
+    longest = int(0)
+    r = t
+    while r < row_count:
+        c = neighbor_count[r]
+        longest = wp.max(longest, c)
+        if c > width:
+            neighbor_count[r] = 0
+        r += FINISH_THREADS
+    if longest > 0:
+        wp.atomic_max(needed, 0, longest * padded_rows)
+    if longest > width:
+        flags[error_slot] = error_code
 
 
 @wp.kernel
