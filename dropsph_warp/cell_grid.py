@@ -14,7 +14,7 @@ from .reductions import make_scan
 class CellGrid:
     """Points binned into ``dims`` cells of width ``cell_width`` [m] (set by :meth:`build`)."""
 
-    kernel_names = ("bin_points", "array_scan", "scatter_points", "sort_cells")
+    kernel_names = ("bin_points", "array_scan", "scatter_points", "order_cell_points")
 
     def __init__(self, dim_x: int, dim_y: int, dim_z: int, device: str):
         self.device = device
@@ -25,6 +25,7 @@ class CellGrid:
         self.cell_cursor = wp.zeros(cells, dtype=wp.int32, device=device)
         self.point_slot = wp.zeros(0, dtype=wp.int32, device=device)
         self.cell_points = wp.zeros(0, dtype=wp.int32, device=device)
+        self.cell_scattered = wp.zeros(0, dtype=wp.int32, device=device)  # scatter_points' order (atomic)
         self.cell_width_inv = 0.0
         self._scan = make_scan(device)
         self._scan.reserve(cells)
@@ -34,6 +35,7 @@ class CellGrid:
         if self.point_slot.shape[0] < point_count:
             self.point_slot = wp.zeros(point_count, dtype=wp.int32, device=self.device)
             self.cell_points = wp.zeros(point_count, dtype=wp.int32, device=self.device)
+            self.cell_scattered = wp.zeros(point_count, dtype=wp.int32, device=self.device)
 
     def build(self, points: wp.array, cell_width: float) -> None:
         """Bin ``points`` into cells of ``cell_width`` [m]: the HashGrid order (by slot, then by index)."""
@@ -55,13 +57,13 @@ class CellGrid:
             ck.scatter_points,
             dim=n,
             inputs=[self.point_slot, self.cell_start],
-            outputs=[self.cell_cursor, self.cell_points],
+            outputs=[self.cell_cursor, self.cell_scattered],
             device=d,
         )
         wp.launch(
-            ck.sort_cells,
-            dim=self.cell_count.shape[0],
-            inputs=[self.cell_start, self.cell_count],
+            ck.order_cell_points,
+            dim=n,
+            inputs=[self.point_slot, self.cell_start, self.cell_count, self.cell_scattered],
             outputs=[self.cell_points],
             device=d,
         )

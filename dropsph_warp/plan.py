@@ -67,8 +67,8 @@ def step_plan(spec: SceneSpec, sliced_neighbors: bool = False, cpu: bool = True)
     sliced_neighbors: the neighbour list's layout (the solver slices it on a GPU with thread kernels,
     :class:`dropsph_warp.neighbors.NeighborList`); the CPU and the GPU's row kernels use compact rows.
     cpu: the CPU device, which builds compact rows in one serial pass (a GPU: one pass at fixed row places,
-    :class:`dropsph_warp.neighbors.NeighborList`) and runs CG's
-    plain loop (a GPU: its fused form, kernels/cg_fused.py)."""
+    :class:`dropsph_warp.neighbors.NeighborList`) and runs CG's plain loop (a GPU: its fused form,
+    kernels/cg_fused.py)."""
     from .neighbors import neighbor_kernel_names
     from .terms import active_terms
 
@@ -202,10 +202,10 @@ def describe_plan(spec: SceneSpec) -> str:
             "gather_int  # Morton cell order (numerics.reorder_particles)"
         )
     lines.append(
-        "on a GPU the neighbour stage is count_neighbors, array_scan, fill_neighbors (compact rows for the row "
-        "kernels), and with thread kernels (from Solver.ROW_KERNEL_MAX_PARTICLES fluid particles up) also "
-        "size_neighbor_slices, start_neighbor_slices (sliced rows: coalesced reads); a CUDA frame loop "
+        "on a GPU the neighbour stage is one pass at fixed row places, fill_fixed_neighbors, finish_fixed_rows "
+        "(compact rows for the row kernels; with thread kernels, from Solver.ROW_KERNEL_MAX_PARTICLES fluid "
+        "particles up, rows interleaved in warp-wide slices: coalesced reads); a CUDA frame loop "
         "(Simulation(graph=True), numerics.frame_graph) bins with the kernels-only CellGrid instead of wp.HashGrid: "
-        "bin_points, array_scan, scatter_points, sort_cells, count_neighbors_cells, fill_neighbors_cells"
+        "bin_points, array_scan, scatter_points, order_cell_points, fill_fixed_neighbors_cells, finish_fixed_rows"
     )
     return "\n".join(lines)

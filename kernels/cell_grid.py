@@ -15,7 +15,7 @@ entry for entry (tests/test_cell_grid.py).
 
 Build: cell_count = 0 -> ``bin_points`` (slot of each point, atomic count per slot) -> exclusive scan of the
 counts (cell_start) -> ``scatter_points`` (atomic cursor per slot: an arbitrary order within a slot) ->
-``sort_cells`` (each slot's indices sorted ascending by one thread: insertion sort, slots hold a few dozen).
+``order_cell_points`` (each point placed at its rank by index within its slot: the slot's indices ascending).
 """
 
 import warp as wp
@@ -106,24 +106,25 @@ def scatter_points(
 
 
 @wp.kernel
-def sort_cells(
+def order_cell_points(
+    point_slot: wp.array(dtype=wp.int32),
     cell_start: wp.array(dtype=wp.int32),
     cell_count: wp.array(dtype=wp.int32),
+    cell_scattered: wp.array(dtype=wp.int32),
     # outputs
     cell_points: wp.array(dtype=wp.int32),
 ):
-    s = wp.tid()
+    # point i's place in its slot's ascending order = how many of the slot's points have a smaller index:
+    # a thread per point reading its slot's few dozen entries, not one thread sorting a slot (a chain of
+    # n^2 dependent steps)
+    i = wp.tid()
+    s = point_slot[i]
     first = cell_start[s]
-    n = cell_count[s]
-    for a in range(first + 1, first + n):
-        v = cell_points[a]
-        b = a - 1
-        while b >= first:
-            if cell_points[b] <= v:
-                break
-            cell_points[b + 1] = cell_points[b]
-            b -= 1
-        cell_points[b + 1] = v
+    rank = int(0)
+    for m in range(first, first + cell_count[s]):
+        if cell_scattered[m] < i:
+            rank += 1
+    cell_points[first + rank] = i
 
 
 @wp.func

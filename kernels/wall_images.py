@@ -28,6 +28,38 @@ wp.set_module_options({"enable_backward": False})
 
 
 @wp.func
+def nearest_wall_slot(
+    i: int,
+    lane: int,
+    lanes: int,
+    particle_x: wp.array(dtype=wp.vec3),
+    wall_depth: wp.array(dtype=float),
+    neighbor_start: wp.array(dtype=wp.int32),
+    neighbor_count: wp.array(dtype=wp.int32),
+    neighbor_index: wp.array(dtype=wp.int32),
+    params: SphParams,
+):
+    """(distance [m], list slot) of the nearest first-layer wall particle (depth < dx) among entries lane,
+    lane + lanes, ... of i's row, the first such slot on a tie; (1e30, -1) if none."""
+    xi = particle_x[i]
+    best = int(-1)
+    best_d = float(1.0e30)
+    ns = params.neighbor_stride
+    end = neighbor_start[i] + neighbor_count[i] * ns
+    k = neighbor_start[i] + lane * ns
+    while k < end:
+        j = neighbor_index[k]
+        if j >= params.fluid_count:
+            if wall_depth[j - params.fluid_count] < params.spacing:
+                d = wp.length(xi - particle_x[j])
+                if d < best_d:
+                    best_d = d
+                    best = k
+        k += lanes * ns
+    return best_d, best
+
+
+@wp.func
 def nearest_wall_particle(
     i: int,
     particle_x: wp.array(dtype=wp.vec3),
@@ -38,20 +70,10 @@ def nearest_wall_particle(
     params: SphParams,
 ):
     """Boundary index of the nearest first-layer wall particle (depth < dx) among i's neighbours, -1 if none."""
-    xi = particle_x[i]
-    best = int(-1)
-    best_d = float(1.0e30)
-    start = neighbor_start[i]
-    for k in range(start, start + neighbor_count[i] * params.neighbor_stride, params.neighbor_stride):
-        j = neighbor_index[k]
-        if j >= params.fluid_count:
-            w = j - params.fluid_count
-            if wall_depth[w] < params.spacing:
-                d = wp.length(xi - particle_x[j])
-                if d < best_d:
-                    best_d = d
-                    best = w
-    return best
+    d, k = nearest_wall_slot(i, 0, 1, particle_x, wall_depth, neighbor_start, neighbor_count, neighbor_index, params)
+    if k < 0:
+        return -1
+    return neighbor_index[k] - params.fluid_count
 
 
 @wp.kernel

@@ -25,7 +25,7 @@ def test_cell_grid_rows_are_the_hash_grid_rows_in_order(dimension, sliced, grid_
         NeighborList(radius, dimension, "cpu", **kw),
         NeighborList(radius, dimension, "cpu", cell_grid=True, **kw),
     )
-    assert cells.kernel_names()[:4] == ["bin_points", "array_scan", "scatter_points", "sort_cells"]
+    assert cells.kernel_names()[:4] == ["bin_points", "array_scan", "scatter_points", "order_cell_points"]
     for rows in (1100, 777):
         hashed.build(x, rows)
         cells.build(x, rows)

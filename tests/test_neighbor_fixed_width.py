@@ -56,7 +56,8 @@ def test_fixed_width_rows_are_the_two_pass_rows_in_order(sliced, cell_grid, rows
     rows_padded = one_pass.padded_rows(QUERY)
     assert rows_padded == (QUERY if not sliced else 800)
     assert one_pass.total == count.max() * rows_padded == one_pass.slots_in_use()
-    assert one_pass.kernel_names()[-2:] == ["fill_fixed_neighbors" + ("_cells" if cell_grid else ""), "finish_fixed_rows"]
+    fill = "fill_fixed_neighbors" + ("_cells" if cell_grid else "")
+    assert one_pass.kernel_names()[-2:] == [fill, "finish_fixed_rows"]
 
 
 def test_fixed_width_list_widens_on_the_host_path():

@@ -39,6 +39,9 @@ def test_the_neighbour_passes_have_row_forms():
         "solve_jacobi_sweep",
         "apply_pressure_correction",
         "apply_shifting",
+        "find_contact_line",  # session 26: one thread's chain of its row's loads was the step's slowest at 1e4
+        "eval_contact_force_breinlinger",
+        "spread_contact_force",
     } <= set(ROW_KERNELS)
 
 
