@@ -27,6 +27,8 @@
 #   ppe-operator  the cached PPE operator and Jacobi sweep without the neighbour's free-surface flag, four loads in flight
 #             (session 25), against session 24's masked loops, on the frontier impact's state at R/dx $PPEOP_LEVELS
 #             (default "24 32 48") after 0.3 D0/U (benchmarks/bench_ppe_operator.py)
+#   kernel-replay  each kernel of the frame loop's step replayed on its own in a graph (benchmarks/bench_kernel_replay.py,
+#             session 26) at $REPLAY_SIZES (default "1e4 1e5 1e6") fluid particles of the speed benchmark's scene
 #   dt-trace  the frontier impact's dt against its limits and the guard, frame by frame, at R/dx $TRACE_RES (default
 #             32) to 2.2 D0/U (benchmarks/impact_dt_trace.py; session 21's R/dx 32 dt collapse, undiagnosed)
 #   ppe-probe the frontier impact at R/dx $TRACE_RES (32) traced to $PROBE_AT D0/U (default 1.15: session 23's H100
@@ -184,6 +186,10 @@ for part in "$@"; do
     ppe-operator)
       from_source
       timeout "$part_t" python3 -m benchmarks.bench_ppe_operator --device cuda:0 --levels ${PPEOP_LEVELS:-24 32 48} \
+        --tag "$tag" >>"$log" 2>&1 ;;
+    kernel-replay)
+      from_source
+      timeout "$part_t" python3 -m benchmarks.bench_kernel_replay --device cuda:0 --sizes ${REPLAY_SIZES:-1e4 1e5 1e6} \
         --tag "$tag" >>"$log" 2>&1 ;;
     frontier-impact)
       from_source
