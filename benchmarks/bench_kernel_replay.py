@@ -1,4 +1,4 @@
-"""Each kernel of the frame loop's step timed on its own as a CUDA graph replays it (session 26).
+"""Each kernel of the step timed in place as a CUDA graph replays it (session 26).
 
     python -m benchmarks.bench_kernel_replay --device cuda:0 --sizes 1e4 1e6 --tag gpu
 
@@ -6,15 +6,14 @@ Why: eager profiling (``dropsph plan --profile``, the speed benchmark's breakdow
 events around the host's launch, so every small kernel also carries the host's launch cost (~5-10 us): at 1e4
 particles those breakdowns add up to more than the frame loop's whole step.  Here the speed benchmark's impact scene
 (bench_gpu_speed.impact_scene: ISPH, Laplace-pressure surface tension, contact force, 20 fixed Jacobi sweeps) at N
-fluid particles runs two host steps, then a frame through ``Solver.run_frame`` (the production path: the frame loop in
-one graph, the kernels-only CellGrid, the automatic kernel form); every ``wp.launch`` / ``wp.launch_tiled`` made while
-that graph is captured is recorded (the step body's launches, once each), and afterwards each recorded launch is
-captured ``--repeats`` times into a graph of its own and replayed (best of 5 replays): its time as a graph node,
-launch gap included.  The per-kernel sums are set beside the frame loop's measured ms a step.  Kernels that add into
-their outputs keep adding over the repeats (the numbers are timings only; the state is not used afterwards).  On the
-CPU device Warp's capture replays the same launches, so the script runs there too (slowly).
+fluid particles runs two host steps, then frames through ``Solver.run_frame`` (the production path: the frame loop in
+one graph, the kernels-only CellGrid, the automatic kernel form: its ms a step is the reference).  Then the one-step
+graph of the same form is captured again and again with only its first m kernel launches kept (m = 0 .. all; the
+memsets and copies always stay), each replayed back to back (best of 5 runs): kernel m's cost is T(m) - T(m - 1), its
+time as a node of the step's graph after the nodes before it, launch gap included.  A cut step leaves later buffers
+stale; the numbers are timings only.  On the CPU device Warp's capture replays the same launches (slowly).
 
-Prints a table (kernel, launches a step, us a launch, us a step, share) per size; writes
+Prints a table (kernel, launches a step, us a launch, us a step, share of the one-step graph) per size; writes
 ``benchmarks/results/kernel_replay_<tag>.json``.
 """
 
@@ -31,45 +30,47 @@ import warp as wp
 from benchmarks.common import RESULTS, device_name, init_device, markdown_table, source_commit, write_json
 
 
-def _record_capture(solver, a, b, target: float) -> list:
-    """Run a frame through ``solver.run_frame`` with wp.launch / wp.launch_tiled wrapped: the launches made while its
-    graph is captured (the first frame captures), as (launcher, args, kwargs)."""
-    recorded = []
+def _captured_step(solver, a, b, keep: int | None) -> tuple[object, list]:
+    """The solver's one-step graph (``Solver._graph``, no loop) captured with only its first ``keep`` kernel launches
+    (``wp.launch`` / ``wp.launch_tiled``; None: all of them; memsets and copies always stay); (graph, the kernels of
+    every launch the step makes, in order)."""
+    seen = []
     launch, launch_tiled = wp.launch, wp.launch_tiled
 
-    def rec(fn):
+    def prefix(fn):
         def wrapped(*args, **kwargs):
-            recorded.append((fn, args, kwargs))
-            return fn(*args, **kwargs)
+            kernel = args[0] if args else kwargs["kernel"]
+            seen.append(kernel.key)
+            if keep is None or len(seen) <= keep:
+                return fn(*args, **kwargs)
+            return None
 
         return wrapped
 
-    wp.launch, wp.launch_tiled = rec(launch), rec(launch_tiled)
+    solver._graphs.clear()
+    wp.launch, wp.launch_tiled = prefix(launch), prefix(launch_tiled)
     try:
-        solver.run_frame(a, b, 0.0, target)
+        graph = solver._graph(a, b, False)
     finally:
         wp.launch, wp.launch_tiled = launch, launch_tiled
-    return recorded
+    return graph, seen
 
 
-def _replay_time(fn, args, kwargs, device, repeats: int) -> float:
-    """Seconds one launch takes as one of ``repeats`` identical nodes of a graph (best of 5 replays)."""
-    with wp.ScopedCapture(device=device, force_module_load=False) as capture:
-        for _ in range(repeats):
-            fn(*args, **kwargs)
-    graph = capture.graph
+def _replay_seconds(graph, device, replays: int) -> float:
+    """Seconds a replay of ``graph`` takes (best of 5 runs of ``replays`` back-to-back replays)."""
     wp.capture_launch(graph)
     wp.synchronize_device(device)
     best = float("inf")
     for _ in range(5):
         t0 = time.perf_counter()
-        wp.capture_launch(graph)
+        for _ in range(replays):
+            wp.capture_launch(graph)
         wp.synchronize_device(device)
-        best = min(best, time.perf_counter() - t0)
-    return best / repeats
+        best = min(best, (time.perf_counter() - t0) / replays)
+    return best
 
 
-def replay_size(n_target: float, device: str, folder: Path, repeats: int) -> dict:
+def replay_size(n_target: float, device: str, folder: Path, replays: int) -> dict:
     from benchmarks.bench_gpu_speed import PPE_SWEEPS, _scene_file
     from dropsph_warp import Simulation
     from dropsph_warp.scene_parser import parse_scene
@@ -80,37 +81,47 @@ def replay_size(n_target: float, device: str, folder: Path, repeats: int) -> dic
     solver = sim.solver
     a, b = sim._state, sim._next
     dt = float(sim.last_step.dt)
+    start = sim.state_dict()
+    # the production path first: whole frames through run_frame (the frame loop where CUDA has conditional nodes)
     solver.graph_mode = None
-    recorded = _record_capture(solver, a, b, 3.0 * dt)  # capture (recorded) and first launch
+    solver.run_frame(a, b, 0.0, 3.0 * dt)  # capture and first launch
     wp.synchronize_device(device)
     t0 = time.perf_counter()
     _, taken = solver.run_frame(a, b, 0.0, 40.0 * dt)
     wp.synchronize_device(device)
-    frame_ms = (time.perf_counter() - t0) / max(taken, 1) * 1e3
+    frame_us = (time.perf_counter() - t0) / max(taken, 1) * 1e6
+    mode, cell_grid = solver.graph_mode, bool(solver.neighbors.cell_grid)
+    # then the one-step graph in the same kernel form and grid, cut after 0, 1, 2, ... of its launches
+    sim.load_state_dict(start)
+    a, b = sim._state, sim._next
+    full, names = _captured_step(solver, a, b, None)
+    step_us = 1e6 * _replay_seconds(full, device, replays)
+    prefix_us = [
+        1e6 * _replay_seconds(_captured_step(solver, a, b, m)[0], device, replays) for m in range(len(names) + 1)
+    ]
     per_kernel: dict[str, list[float]] = {}
-    for fn, args, kwargs in recorded:
-        kernel = args[0] if args else kwargs["kernel"]
-        seconds = _replay_time(fn, args, kwargs, device, repeats)
-        per_kernel.setdefault(kernel.key, []).append(seconds)
+    for m, name in enumerate(names):
+        per_kernel.setdefault(name, []).append(prefix_us[m + 1] - prefix_us[m])
     rows = [
-        {"kernel": k, "launches": len(v), "us_per_launch": 1e6 * sum(v) / len(v), "us_per_step": 1e6 * sum(v)}
+        {"kernel": k, "launches": len(v), "us_per_launch": sum(v) / len(v), "us_per_step": sum(v)}
         for k, v in per_kernel.items()
     ]
     rows.sort(key=lambda r: -r["us_per_step"])
-    total = sum(r["us_per_step"] for r in rows)
     for r in rows:
-        r["share"] = r["us_per_step"] / total if total > 0 else 0.0
+        r["share"] = r["us_per_step"] / step_us if step_us > 0 else 0.0
+    solver.graph_mode = None
     return {
         "n_target": n_target,
         "fluid": sim.fluid_count,
         "row_kernels": bool(solver.rows),
-        "cell_grid": bool(solver.neighbors.cell_grid),
+        "cell_grid": cell_grid,
         "fixed_width_neighbors": bool(solver.neighbors.fixed),
-        "graph_mode": solver.graph_mode,
+        "frame_graph_mode": mode,
         "frame_steps": taken,
-        "frame_step_us": 1e3 * frame_ms,
-        "launches_per_step": len(recorded),
-        "replayed_sum_us": total,
+        "frame_step_us": frame_us,
+        "step_graph_us": step_us,
+        "no_kernel_graph_us": prefix_us[0],  # the step's memsets and copies (and a graph launch)
+        "launches_per_step": len(names),
         "kernels": rows,
     }
 
@@ -119,18 +130,19 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default=None)
     ap.add_argument("--sizes", type=float, nargs="+", default=[1e4])
-    ap.add_argument("--repeats", type=int, default=50, help="copies of a launch in its timing graph")
+    ap.add_argument("--replays", type=int, default=20, help="back-to-back replays a timing averages")
     ap.add_argument("--tag", default=None)
     args = ap.parse_args(argv)
     device = init_device(args.device)
     tag = args.tag or ("gpu" if wp.get_device(device).is_cuda else "cpu")
     with tempfile.TemporaryDirectory() as tmp:
-        sizes = [replay_size(n, device, Path(tmp), args.repeats) for n in args.sizes]
+        sizes = [replay_size(n, device, Path(tmp), args.replays) for n in args.sizes]
     for s in sizes:
         print(
-            f"N = {s['fluid']}: frame loop {s['frame_step_us']:.1f} us a step ({s['graph_mode']}, rows "
-            f"{s['row_kernels']}, cell grid {s['cell_grid']}); {s['launches_per_step']} launches replayed one by one "
-            f"sum to {s['replayed_sum_us']:.1f} us"
+            f"N = {s['fluid']}: frame loop {s['frame_step_us']:.1f} us a step ({s['frame_graph_mode']}); "
+            f"one-step graph {s['step_graph_us']:.1f} us (rows {s['row_kernels']}, cell grid {s['cell_grid']}, "
+            f"fixed-width list {s['fixed_width_neighbors']}), {s['no_kernel_graph_us']:.1f} us of it with no kernel; "
+            f"{s['launches_per_step']} launches"
         )
         print(markdown_table(s["kernels"], ["kernel", "launches", "us_per_launch", "us_per_step", "share"]))
     out = RESULTS / f"kernel_replay_{tag}.json"
