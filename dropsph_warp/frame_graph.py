@@ -212,12 +212,9 @@ class FrameGraphSolver:
         )
 
         self.maxima.zero_()
-        self._launch(
-            stk.compute_step_maxima,
-            min(max(n, 1), stk.REDUCE_THREADS),
-            [state_in.particle_v, self.acc, n],
-            [self.maxima, self.flags],
-        )
+        blocks = stk.step_maxima_blocks(n)
+        inputs = [state_in.particle_v, self.acc, n, blocks]
+        self._launch(stk.compute_step_maxima, blocks, inputs, [self.maxima, self.flags])
         self._launch(stk.compute_time_step, 1, [self.maxima, limits], [self.scalars, self.flags])
         return ctx
 

@@ -11,6 +11,8 @@ unconverged PPE solves, then the step guard's retry flag, attempt and counters].
 
 import warp as wp
 
+from .params import ROW_LANES, row_kernel_pair
+
 wp.set_module_options({"enable_backward": False})
 
 # scalars (float64)
@@ -70,35 +72,70 @@ class StepLimits:
     sound_speed: wp.float64  # c0 [m/s] of the acoustic CFL cfl dx / (c0 + |u|max) (WCSPH); 0: cfl dx / |u|max
 
 
-@wp.kernel
-def compute_step_maxima(
-    particle_v: wp.array(dtype=wp.vec3),
-    particle_acc: wp.array(dtype=wp.vec3),
-    count: int,
-    # outputs
-    maxima: wp.array(dtype=float),
-    nonfinite_count: wp.array(dtype=wp.int32),
-):
-    # maxima[0] = max |u|, maxima[1] = max |a| (grid-stride: max is order-free, so the result is exact)
-    t = wp.tid()
-    stride = wp.int32(REDUCE_THREADS)
-    sv_max = float(0.0)
-    sa_max = float(0.0)
-    bad = int(0)
-    i = t
-    while i < count:
-        sv = wp.length(particle_v[i])
-        sa = wp.length(particle_acc[i])
-        if wp.isfinite(sv) and wp.isfinite(sa):
-            sv_max = wp.max(sv_max, sv)
-            sa_max = wp.max(sa_max, sa)
+@wp.func
+def _raise_max(maxima: wp.array(dtype=float), slot: int, value: float):
+    # the stored max only grows, so a value at or below what is stored already cannot change it: most threads
+    # skip their atomic (a float atomic max is a compare-and-swap loop, same-address ones serialise)
+    if value > maxima[slot]:
+        wp.atomic_max(maxima, slot, value)
+
+
+def _make_compute_step_maxima(rows: bool):
+    # grid-stride over the particles by all the launch's threads (``blocks`` rows of lanes, or ``blocks`` threads);
+    # the row form takes the max over a block's lanes first, so one thread in 32 raises the stored maxima
+    row_wp = wp if rows else None
+
+    def compute_step_maxima(
+        particle_v: wp.array(dtype=wp.vec3),
+        particle_acc: wp.array(dtype=wp.vec3),
+        count: int,
+        blocks: int,
+        # outputs
+        maxima: wp.array(dtype=float),
+        nonfinite_count: wp.array(dtype=wp.int32),
+    ):
+        # maxima[0] = max |u|, maxima[1] = max |a| (max is order-free, so the result is exact in either form)
+        if wp.static(rows):
+            b, lane = row_wp.tid()
+            lanes = wp.block_dim()
         else:
-            bad += 1
-        i += stride
-    wp.atomic_max(maxima, 0, sv_max)
-    wp.atomic_max(maxima, 1, sa_max)
-    if bad > 0:
-        wp.atomic_add(nonfinite_count, 0, bad)
+            b = wp.tid()
+            lane = int(0)
+            lanes = int(1)
+        stride = blocks * lanes
+        sv_max = float(0.0)
+        sa_max = float(0.0)
+        bad = int(0)
+        i = b * lanes + lane
+        while i < count:
+            sv = wp.length(particle_v[i])
+            sa = wp.length(particle_acc[i])
+            if wp.isfinite(sv) and wp.isfinite(sa):
+                sv_max = wp.max(sv_max, sv)
+                sa_max = wp.max(sa_max, sa)
+            else:
+                bad += 1
+            i += stride
+        if wp.static(rows):
+            sv_max = wp.tile_extract(wp.tile_max(wp.tile(sv_max)), 0)
+            sa_max = wp.tile_extract(wp.tile_max(wp.tile(sa_max)), 0)
+            bad = wp.tile_extract(wp.tile_sum(wp.tile(bad)), 0)
+        if lane == 0:
+            _raise_max(maxima, 0, sv_max)
+            _raise_max(maxima, 1, sa_max)
+            if bad > 0:
+                wp.atomic_add(nonfinite_count, 0, bad)
+
+    return compute_step_maxima
+
+
+compute_step_maxima, compute_step_maxima_plain = row_kernel_pair(_make_compute_step_maxima, "compute_step_maxima")
+
+
+def step_maxima_blocks(count: int) -> int:
+    """Rows (or threads) of a compute_step_maxima launch for ``count`` particles: one per ROW_LANES particles, at most
+    REDUCE_THREADS (then each strides over several)."""
+    return max(1, min((count + ROW_LANES - 1) // ROW_LANES, REDUCE_THREADS))
 
 
 @wp.kernel
