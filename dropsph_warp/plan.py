@@ -204,7 +204,9 @@ def describe_plan(spec: SceneSpec) -> str:
     lines.append(
         "on a GPU the neighbour stage is one pass at fixed row places, fill_fixed_neighbors, finish_fixed_rows "
         "(compact rows for the row kernels; with thread kernels, from Solver.ROW_KERNEL_MAX_PARTICLES fluid "
-        "particles up, rows interleaved in warp-wide slices: coalesced reads); a CUDA frame loop "
+        "particles up, rows interleaved in warp-wide slices: coalesced reads; set_fixed_width_neighbors(False): "
+        "count_neighbors, array_scan, fill_neighbors, with size_neighbor_slices, start_neighbor_slices for the "
+        "slices); a CUDA frame loop "
         "(Simulation(graph=True), numerics.frame_graph) bins with the kernels-only CellGrid instead of wp.HashGrid: "
         "bin_points, array_scan, scatter_points, order_cell_points, fill_fixed_neighbors_cells, finish_fixed_rows"
     )
