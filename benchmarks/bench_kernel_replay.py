@@ -56,18 +56,32 @@ def _captured_step(solver, a, b, keep: int | None) -> tuple[object, list]:
     return graph, seen
 
 
-def _replay_seconds(graph, device, replays: int) -> float:
-    """Seconds a replay of ``graph`` takes (best of 5 runs of ``replays`` back-to-back replays)."""
-    wp.capture_launch(graph)
+def _replay_seconds(graph, solver, device, replays: int) -> float:
+    """Seconds a replay of ``graph`` takes (best of 5 runs of ``replays`` back-to-back replays), the device clock set
+    before each (time 0, target 1 s: a full step every replay, as run_frame's step mode sets it; the same small
+    host -> device copies before every graph, so they cancel in T(m) - T(m - 1))."""
+
+    def once():
+        solver._set_clock(0.0, 1.0)
+        wp.capture_launch(graph)
+
+    once()
     wp.synchronize_device(device)
     best = float("inf")
     for _ in range(5):
         t0 = time.perf_counter()
         for _ in range(replays):
-            wp.capture_launch(graph)
+            once()
         wp.synchronize_device(device)
         best = min(best, (time.perf_counter() - t0) / replays)
     return best
+
+
+def _prefix_seconds(sim, start: dict, keep: int | None, device, replays: int) -> tuple[float, list]:
+    """(seconds a replay, the step's kernels) of the one-step graph cut after ``keep`` launches, from ``start``."""
+    sim.load_state_dict(start)  # every cut step from the same state: replays of cut steps leave later buffers stale
+    graph, names = _captured_step(sim.solver, sim._state, sim._next, keep)
+    return _replay_seconds(graph, sim.solver, device, replays), names
 
 
 def replay_size(n_target: float, device: str, folder: Path, replays: int) -> dict:
@@ -92,13 +106,9 @@ def replay_size(n_target: float, device: str, folder: Path, replays: int) -> dic
     frame_us = (time.perf_counter() - t0) / max(taken, 1) * 1e6
     mode, cell_grid = solver.graph_mode, bool(solver.neighbors.cell_grid)
     # then the one-step graph in the same kernel form and grid, cut after 0, 1, 2, ... of its launches
-    sim.load_state_dict(start)
-    a, b = sim._state, sim._next
-    full, names = _captured_step(solver, a, b, None)
-    step_us = 1e6 * _replay_seconds(full, device, replays)
-    prefix_us = [
-        1e6 * _replay_seconds(_captured_step(solver, a, b, m)[0], device, replays) for m in range(len(names) + 1)
-    ]
+    full, names = _prefix_seconds(sim, start, None, device, replays)
+    step_us = 1e6 * full
+    prefix_us = [1e6 * _prefix_seconds(sim, start, m, device, replays)[0] for m in range(len(names) + 1)]
     per_kernel: dict[str, list[float]] = {}
     for m, name in enumerate(names):
         per_kernel.setdefault(name, []).append(prefix_us[m + 1] - prefix_us[m])
