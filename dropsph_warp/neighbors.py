@@ -210,12 +210,18 @@ class NeighborList:
                 outputs=[needed, flags],
                 device=self.device,
             )
-        row_args = [self.start, self.stride, self.index.shape[0]]
+        self._fill(particle_x, fluid_count, self.index.shape[0], fixed=False)
+
+    def _fill(self, particle_x: wp.array, fluid_count: int, size: int, fixed: bool) -> None:
+        """The fill pass from this list's grid: rows at their scanned starts in a list of ``size`` slots, or
+        (``fixed``) at fixed places ``size`` slots wide."""
         if self.cell_grid:
-            fill_kernel, inputs = ck.fill_neighbors_cells, [particle_x, self.radius, *grid_args, *row_args]
+            kernel = ck.fill_fixed_neighbors_cells if fixed else ck.fill_neighbors_cells
+            inputs = [particle_x, self.radius, *self.grid.query_args()]
         else:
-            fill_kernel, inputs = nk.fill_neighbors, [self.grid.id, particle_x, self.radius, *row_args]
-        self._launch(fill_kernel, fluid_count, inputs, [self.index, self.count])
+            kernel = nk.fill_fixed_neighbors if fixed else nk.fill_neighbors
+            inputs = [self.grid.id, particle_x, self.radius]
+        self._launch(kernel, fluid_count, [*inputs, self.stride, size], [self.start, self.index, self.count])
 
     def _build_fixed(self, particle_x: wp.array, fluid_count: int, check) -> None:
         """The one-pass build (fill at fixed places, then finish_fixed_rows). Host path: read the width the
@@ -231,11 +237,7 @@ class NeighborList:
 
         for _attempt in range(2):
             width = self.width(fluid_count)
-            if self.cell_grid:
-                fill_kernel, inputs = ck.fill_fixed_neighbors_cells, [particle_x, self.radius, *self.grid.query_args()]
-            else:
-                fill_kernel, inputs = nk.fill_fixed_neighbors, [self.grid.id, particle_x, self.radius]
-            self._launch(fill_kernel, fluid_count, [*inputs, self.stride, width], [self.start, self.index, self.count])
+            self._fill(particle_x, fluid_count, width, fixed=True)
             needed.zero_()
             wp.launch(
                 nk.finish_fixed_rows,

@@ -212,9 +212,11 @@ def _count_neighbors_cells(rows: bool):
     return count_neighbors_cells
 
 
-def _fill_neighbors_cells(rows: bool):
+def _fill_neighbors_cells(rows: bool, fixed: bool):
     # Row form: the same runs of cells; each lane writes its entries after those of the lanes before it (a tile
-    # scan of their counts), so the row is the thread form's entry for entry
+    # scan of their counts), so the row is the thread form's entry for entry.  ``fixed``: fill_fixed_neighbors
+    # from this grid (row i at fixed_row_start, ``size`` = the width, its length written here), else
+    # fill_neighbors (row i at neighbor_start[i] from count -> scan, ``size`` = the list's capacity)
     row_wp = wp if rows else None
 
     def fill_neighbors_cells(
@@ -225,62 +227,9 @@ def _fill_neighbors_cells(rows: bool):
         cell_start: wp.array(dtype=wp.int32),
         cell_count: wp.array(dtype=wp.int32),
         cell_points: wp.array(dtype=wp.int32),
-        neighbor_start: wp.array(dtype=wp.int32),
         stride: int,
-        capacity: int,
-        # outputs
-        neighbor_index: wp.array(dtype=wp.int32),
-        neighbor_count: wp.array(dtype=wp.int32),
-    ):
-        if wp.static(rows):
-            i, lane = row_wp.tid()
-            lanes = wp.block_dim()
-        else:
-            i = wp.tid()
-            lane = int(0)
-            lanes = int(1)
-        xi = particle_x[i]
-        r2 = radius * radius
-        lo = query_start(xi, radius, cell_width_inv)
-        box = _lane_cells(xi, radius, cell_width_inv, dims, lo, lane, lanes)
-        nx, nxy, q0, q1 = box[0], box[1], box[2], box[3]
-        k = neighbor_start[i]
-        last = int(0)
-        if wp.static(rows):
-            mine = _count_cells(i, xi, r2, q0, q1, lo, nx, nxy, dims, particle_x, cell_start, cell_count, cell_points)
-            k += wp.tile_extract(wp.tile_scan_exclusive(wp.tile(mine)), lane) * stride
-            last = neighbor_start[i] + (neighbor_count[i] - 1) * stride  # the row's length: count_neighbors_cells'
-        for q in range(q0, q1):
-            s = _cell_of(q, lo, nx, nxy, dims)
-            first = cell_start[s]
-            for m in range(first, first + cell_count[s]):
-                j = cell_points[m]
-                if is_neighbor(i, j, xi, particle_x[j], r2):
-                    k = append_entry(neighbor_index, k, stride, capacity, j)
-        if wp.static(not rows):
-            last = k - stride
-        if lane == 0 and last >= capacity:
-            neighbor_count[i] = 0  # a row that does not fit is emptied: later passes never read past the list
-
-    return fill_neighbors_cells
-
-
-def _fill_fixed_neighbors_cells(rows: bool):
-    # fill_fixed_neighbors from this grid.  Row form: each lane writes its entries after those of the lanes before
-    # it (a tile scan of their counts) and the row's length is their sum
-    row_wp = wp if rows else None
-
-    def fill_fixed_neighbors_cells(
-        particle_x: wp.array(dtype=wp.vec3),
-        radius: float,
-        cell_width_inv: float,
-        dims: wp.vec3i,
-        cell_start: wp.array(dtype=wp.int32),
-        cell_count: wp.array(dtype=wp.int32),
-        cell_points: wp.array(dtype=wp.int32),
-        stride: int,
-        width: int,
-        # outputs
+        size: int,
+        # outputs (neighbor_start: an input where not fixed)
         neighbor_start: wp.array(dtype=wp.int32),
         neighbor_index: wp.array(dtype=wp.int32),
         neighbor_count: wp.array(dtype=wp.int32),
@@ -297,15 +246,23 @@ def _fill_fixed_neighbors_cells(rows: bool):
         lo = query_start(xi, radius, cell_width_inv)
         box = _lane_cells(xi, radius, cell_width_inv, dims, lo, lane, lanes)
         nx, nxy, q0, q1 = box[0], box[1], box[2], box[3]
-        first = fixed_row_start(i, width, stride)
-        end = first + width * stride
+        first = int(0)
+        end = size
+        if wp.static(fixed):
+            first = fixed_row_start(i, size, stride)
+            end = first + size * stride
+        else:
+            first = neighbor_start[i]
         k = first
-        n = int(0)
+        n = int(0)  # the row's length
         if wp.static(rows):
             mine = _count_cells(i, xi, r2, q0, q1, lo, nx, nxy, dims, particle_x, cell_start, cell_count, cell_points)
             lane_counts = wp.tile(mine)
             k += wp.tile_extract(wp.tile_scan_exclusive(lane_counts), lane) * stride
-            n = wp.tile_extract(wp.tile_sum(lane_counts), 0)
+            if wp.static(fixed):
+                n = wp.tile_extract(wp.tile_sum(lane_counts), 0)
+            else:
+                n = neighbor_count[i]  # count_neighbors_cells'
         for q in range(q0, q1):
             s = _cell_of(q, lo, nx, nxy, dims)
             c0 = cell_start[s]
@@ -316,15 +273,20 @@ def _fill_fixed_neighbors_cells(rows: bool):
         if wp.static(not rows):
             n = (k - first) / stride
         if lane == 0:
-            neighbor_start[i] = first
-            neighbor_count[i] = n
+            if wp.static(fixed):
+                neighbor_start[i] = first
+                neighbor_count[i] = n  # finish_fixed_rows empties it if it did not fit
+            elif first + (n - 1) * stride >= end:
+                neighbor_count[i] = 0  # a row that does not fit is emptied: later passes never read past the list
 
-    return fill_fixed_neighbors_cells
+    return fill_neighbors_cells
 
 
 # the rows of count_neighbors / fill_neighbors (kernels/neighbors.py: the same test and append), from this grid
 count_neighbors_cells, count_neighbors_cells_plain = row_kernel_pair(_count_neighbors_cells, "count_neighbors_cells")
-fill_neighbors_cells, fill_neighbors_cells_plain = row_kernel_pair(_fill_neighbors_cells, "fill_neighbors_cells")
+fill_neighbors_cells, fill_neighbors_cells_plain = row_kernel_pair(
+    lambda rows: _fill_neighbors_cells(rows, False), "fill_neighbors_cells"
+)
 fill_fixed_neighbors_cells, fill_fixed_neighbors_cells_plain = row_kernel_pair(
-    _fill_fixed_neighbors_cells, "fill_fixed_neighbors_cells"
+    lambda rows: _fill_neighbors_cells(rows, True), "fill_fixed_neighbors_cells"
 )

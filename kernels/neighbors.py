@@ -69,32 +69,6 @@ def count_neighbors(
     neighbor_count[i] = n
 
 
-@wp.kernel
-def fill_neighbors(
-    grid: wp.uint64,
-    particle_x: wp.array(dtype=wp.vec3),
-    radius: float,
-    neighbor_start: wp.array(dtype=wp.int32),
-    stride: int,
-    capacity: int,
-    # outputs
-    neighbor_index: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-):
-    # rows past ``capacity`` are dropped (the graph path checks the total and grows the list)
-    i = wp.tid()
-    xi = particle_x[i]
-    k = neighbor_start[i]
-    query = wp.hash_grid_query(grid, xi, radius)
-    j = int(0)
-    r2 = radius * radius
-    while wp.hash_grid_query_next(query, j):
-        if is_neighbor(i, j, xi, particle_x[j], r2):
-            k = append_entry(neighbor_index, k, stride, capacity, j)
-    if k - stride >= capacity:
-        neighbor_count[i] = 0  # a row that does not fit is emptied: later passes never read past the list
-
-
 @wp.func
 def fixed_row_start(i: int, width: int, stride: int):
     """Row i's first slot in the fixed-width layout: rows of ``width`` slots one after another (stride 1), or
@@ -104,32 +78,49 @@ def fixed_row_start(i: int, width: int, stride: int):
     return (i / NEIGHBOR_SLICE) * (NEIGHBOR_SLICE * width) + i % NEIGHBOR_SLICE
 
 
-@wp.kernel
-def fill_fixed_neighbors(
-    grid: wp.uint64,
-    particle_x: wp.array(dtype=wp.vec3),
-    radius: float,
-    stride: int,
-    width: int,
-    # outputs
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-):
-    # one pass: row i at its fixed place, at most ``width`` entries written and its full length recorded
-    # (finish_fixed_rows empties the rows that did not fit and reports the width the list needs)
-    i = wp.tid()
-    xi = particle_x[i]
-    first = fixed_row_start(i, width, stride)
-    k = first
-    query = wp.hash_grid_query(grid, xi, radius)
-    j = int(0)
-    r2 = radius * radius
-    while wp.hash_grid_query_next(query, j):
-        if is_neighbor(i, j, xi, particle_x[j], r2):
-            k = append_entry(neighbor_index, k, stride, first + width * stride, j)
-    neighbor_start[i] = first
-    neighbor_count[i] = (k - first) / stride
+def _make_fill_neighbors(fixed: bool):
+    # ``fixed``: one pass, row i at its fixed place (``size`` = the width), at most ``size`` entries written and its
+    # full length recorded (finish_fixed_rows empties the rows that did not fit and reports the width the list needs);
+    # else row i at neighbor_start[i] from count -> scan (``size`` = the list's capacity): a row past it is dropped
+    # and emptied (the graph path checks the total and grows the list)
+    def fill_neighbors(
+        grid: wp.uint64,
+        particle_x: wp.array(dtype=wp.vec3),
+        radius: float,
+        stride: int,
+        size: int,
+        # outputs (neighbor_start: an input where not fixed)
+        neighbor_start: wp.array(dtype=wp.int32),
+        neighbor_index: wp.array(dtype=wp.int32),
+        neighbor_count: wp.array(dtype=wp.int32),
+    ):
+        i = wp.tid()
+        xi = particle_x[i]
+        first = int(0)
+        end = size
+        if wp.static(fixed):
+            first = fixed_row_start(i, size, stride)
+            end = first + size * stride
+        else:
+            first = neighbor_start[i]
+        k = first
+        query = wp.hash_grid_query(grid, xi, radius)
+        j = int(0)
+        r2 = radius * radius
+        while wp.hash_grid_query_next(query, j):
+            if is_neighbor(i, j, xi, particle_x[j], r2):
+                k = append_entry(neighbor_index, k, stride, end, j)
+        if wp.static(fixed):
+            neighbor_start[i] = first
+            neighbor_count[i] = (k - first) / stride
+        elif k - stride >= end:
+            neighbor_count[i] = 0  # a row that does not fit is emptied: later passes never read past the list
+
+    return fill_neighbors
+
+
+fill_neighbors = wp.kernel(_make_fill_neighbors(False), name="fill_neighbors")
+fill_fixed_neighbors = wp.kernel(_make_fill_neighbors(True), name="fill_fixed_neighbors")
 
 
 @wp.kernel
