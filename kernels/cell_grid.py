@@ -20,7 +20,7 @@ counts (cell_start) -> ``scatter_points`` (atomic cursor per slot: an arbitrary 
 
 import warp as wp
 
-from .neighbors import append_entry, fixed_row_start, is_neighbor
+from .neighbors import append_entry, fill_row_bounds, is_neighbor
 from .params import row_kernel_pair
 
 wp.set_module_options({"enable_backward": False})
@@ -246,13 +246,7 @@ def _fill_neighbors_cells(rows: bool, fixed: bool):
         lo = query_start(xi, radius, cell_width_inv)
         box = _lane_cells(xi, radius, cell_width_inv, dims, lo, lane, lanes)
         nx, nxy, q0, q1 = box[0], box[1], box[2], box[3]
-        first = int(0)
-        end = size
-        if wp.static(fixed):
-            first = fixed_row_start(i, size, stride)
-            end = first + size * stride
-        else:
-            first = neighbor_start[i]
+        first, end = fill_row_bounds(i, wp.static(int(fixed)), size, stride, neighbor_start)
         k = first
         n = int(0)  # the row's length
         if wp.static(rows):

@@ -78,6 +78,16 @@ def fixed_row_start(i: int, width: int, stride: int):
     return (i / NEIGHBOR_SLICE) * (NEIGHBOR_SLICE * width) + i % NEIGHBOR_SLICE
 
 
+@wp.func
+def fill_row_bounds(i: int, fixed: int, size: int, stride: int, neighbor_start: wp.array(dtype=wp.int32)):
+    """(first slot, end) of row i's fill: at its fixed place, ``size`` slots wide (``fixed`` != 0), or at its scanned
+    start in a list of ``size`` slots."""
+    if fixed != 0:
+        first = fixed_row_start(i, size, stride)
+        return first, first + size * stride
+    return neighbor_start[i], size
+
+
 def _make_fill_neighbors(fixed: bool):
     # ``fixed``: one pass, row i at its fixed place (``size`` = the width), at most ``size`` entries written and its
     # full length recorded (finish_fixed_rows empties the rows that did not fit and reports the width the list needs);
@@ -96,13 +106,7 @@ def _make_fill_neighbors(fixed: bool):
     ):
         i = wp.tid()
         xi = particle_x[i]
-        first = int(0)
-        end = size
-        if wp.static(fixed):
-            first = fixed_row_start(i, size, stride)
-            end = first + size * stride
-        else:
-            first = neighbor_start[i]
+        first, end = fill_row_bounds(i, wp.static(int(fixed)), size, stride, neighbor_start)
         k = first
         query = wp.hash_grid_query(grid, xi, radius)
         j = int(0)
