@@ -119,11 +119,10 @@ class FrameGraphSolver:
             inputs = [self._guard_speed, self._guard_nonfinite, self.scalars if residual is None else residual, gp]
             self._launch(gk.guard_decide, 1, inputs, [self.scalars, self.flags])
         # x holds the boundary particles too, but only the fluid part moves
-        self._launch(stk.commit_vec3, n, [b.particle_x, self.flags], [a.particle_x])
-        self._launch(stk.commit_vec3, n, [b.particle_v, self.flags], [a.particle_v])
-        self._launch(stk.commit_float, n, [b.particle_density, self.flags], [a.particle_density])
-        self._launch(stk.commit_float, n, [b.particle_pressure, self.flags], [a.particle_pressure])
-        self._launch(stk.commit_int, n, [b.particle_free_surface, self.flags], [a.particle_free_surface])
+        fields = ("particle_x", "particle_v", "particle_density", "particle_pressure", "particle_free_surface")
+        self._launch(
+            stk.commit_state, n, [self.flags, *(getattr(b, f) for f in fields)], [getattr(a, f) for f in fields]
+        )
 
     def _make_guard_params(self, guard) -> gk.GuardParams:
         gp = gk.GuardParams()

@@ -193,7 +193,7 @@ def describe_plan(spec: SceneSpec) -> str:
         lines.append(
             "each frame as one device graph (numerics.frame_graph): the stages above in a capture_while loop with "
             "set_frame_cap before, check_neighbor_total after the neighbour stage (a list overflow stops the "
-            f"frame and grows the list), and commit_vec3, commit_float, commit_int{restore}, finish_step after "
+            f"frame and grows the list), and commit_state{restore}, finish_step after "
             f"each step (the clock and error flags on the device, one host synchronisation a frame){guard}"
         )
     if spec.numerics.reorder_particles:

@@ -217,14 +217,6 @@ def step_kept(flags: wp.array(dtype=wp.int32)):
 
 
 @wp.kernel
-def commit_vec3(src: wp.array(dtype=wp.vec3), flags: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.vec3)):
-    # graph mode: a failed or rejected step leaves the last good state in place
-    i = wp.tid()
-    if step_kept(flags):
-        dst[i] = src[i]
-
-
-@wp.kernel
 def restore_vec3(saved: wp.array(dtype=wp.vec3), flags: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.vec3)):
     # graph mode: undo a failed or rejected step's update of solver state that lives across steps (lagged grad p)
     i = wp.tid()
@@ -233,17 +225,29 @@ def restore_vec3(saved: wp.array(dtype=wp.vec3), flags: wp.array(dtype=wp.int32)
 
 
 @wp.kernel
-def commit_float(src: wp.array(dtype=float), flags: wp.array(dtype=wp.int32), dst: wp.array(dtype=float)):
+def commit_state(
+    flags: wp.array(dtype=wp.int32),
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    density: wp.array(dtype=float),
+    pressure: wp.array(dtype=float),
+    free_surface: wp.array(dtype=wp.int32),
+    # outputs
+    x_out: wp.array(dtype=wp.vec3),
+    v_out: wp.array(dtype=wp.vec3),
+    density_out: wp.array(dtype=float),
+    pressure_out: wp.array(dtype=float),
+    free_surface_out: wp.array(dtype=wp.int32),
+):
+    # graph mode: a kept step's fluid state into the state the next step starts from, one launch for the five fields
+    # (a failed or rejected step leaves the last good state in place)
     i = wp.tid()
     if step_kept(flags):
-        dst[i] = src[i]
-
-
-@wp.kernel
-def commit_int(src: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.int32)):
-    i = wp.tid()
-    if step_kept(flags):
-        dst[i] = src[i]
+        x_out[i] = x[i]
+        v_out[i] = v[i]
+        density_out[i] = density[i]
+        pressure_out[i] = pressure[i]
+        free_surface_out[i] = free_surface[i]
 
 
 @wp.kernel

@@ -99,7 +99,7 @@ def test_plan_names_what_a_frame_graph_launches(retries, scheme):
     launched = set(sim.solver.launched)
     text = describe_plan(spec)
     extra = launched - planned_kernels(spec)
-    assert {"set_frame_cap", "commit_vec3", "finish_step"} <= extra
+    assert {"set_frame_cap", "commit_state", "finish_step"} <= extra
     for kernel in extra:
         assert kernel in text, kernel
     assert ("guard_decide" in launched) == (retries > 0) == ("guard_decide" in text)
