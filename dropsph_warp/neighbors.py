@@ -40,6 +40,9 @@ def grid_dim_for(spec) -> int:
     return max(3, min(int(np.ceil(extent / h)) + 1, cap))
 
 
+INT32_MAX = 2**31 - 1
+
+
 class NeighborList:
     """Neighbours within ``radius`` [m] of each fluid particle, among all particles (fluid and wall).
 
@@ -152,7 +155,7 @@ class NeighborList:
         CUDA graph capture: a captured build may not allocate)."""
         self.grid.reserve(point_count)
         if self.index.shape[0] < capacity:
-            self.index = wp.zeros(capacity, dtype=wp.int32, device=self.device)
+            self._allocate(capacity)
 
     def reserve_rows(self, fluid_count: int) -> None:
         """Size the per-row arrays (and the sliced layout's per-slice ones) for ``fluid_count`` rows; called
@@ -296,11 +299,21 @@ class NeighborList:
             # total = longest row x rows: rows 1/8 + 4 slots longer (a row gains a few neighbours a step at most)
             rows = self.padded_rows(self.count.shape[0])
             longest = total // rows
-            self.index = wp.zeros(rows * (longest + longest // 8 + 4), dtype=wp.int32, device=self.device)
+            self._allocate(rows * (longest + longest // 8 + 4))
             return True
         # 25% headroom so the list is not reallocated every step as a drop spreads.
-        self.index = wp.zeros(int(total * 1.25) + 16, dtype=wp.int32, device=self.device)
+        self._allocate(int(total * 1.25) + 16)
         return True
+
+    def _allocate(self, slots: int) -> None:
+        """A list of ``slots`` entries; the kernels address it with int32 slots (and the fixed-width check multiplies
+        the longest row by the rows in int32), so at most 2^31 - 1 of them."""
+        if slots > INT32_MAX:
+            raise RuntimeError(
+                f"neighbour list: {slots} slots needed, more than the int32 slot index allows ({INT32_MAX}); "
+                f"{self.count.shape[0]} rows of the {'fixed-width' if self.fixed else 'compact'} layout"
+            )
+        self.index = wp.zeros(slots, dtype=wp.int32, device=self.device)
 
     def _build_serial(self, particle_x: wp.array, fluid_count: int, check) -> None:
         def run():

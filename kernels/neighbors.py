@@ -152,7 +152,8 @@ def finish_fixed_rows(
             neighbor_count[r] = 0
         r += FINISH_THREADS
     if longest > 0:
-        wp.atomic_max(needed, 0, longest * padded_rows)
+        # in int32: a product past 2^31 - 1 is reported as the largest that fits (the host then refuses the size)
+        wp.atomic_max(needed, 0, wp.min(longest, 2147483647 / padded_rows) * padded_rows)
     if longest > width:
         flags[error_slot] = error_code
 

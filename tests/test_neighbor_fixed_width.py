@@ -150,3 +150,9 @@ def test_graph_frames_on_fixed_width_rows_widen_and_equal_eager_steps():
     narrow = nb.index.shape[0]
     _same_two_frames(two_pass, one_pass)
     assert one_pass.solver.neighbors.index.shape[0] > narrow
+
+
+def test_a_list_past_the_int32_slot_index_is_refused():
+    nl = NeighborList(RADIUS, 3, "cpu", serial=False, fixed_width=True)
+    with pytest.raises(RuntimeError, match="int32 slot index"):
+        nl.reserve(10, 2**31)
