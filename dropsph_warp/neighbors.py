@@ -236,8 +236,6 @@ class NeighborList:
             return
         rows = self.padded_rows(fluid_count)
         needed, flags = (self._needed, self._flags) if check is None else check
-        from .kernels import step as stk
-
         for _attempt in range(2):
             width = self.width(fluid_count)
             self._fill(particle_x, fluid_count, width, fixed=True)
@@ -245,14 +243,14 @@ class NeighborList:
             wp.launch(
                 nk.finish_fixed_rows,
                 dim=min(fluid_count, nk.FINISH_THREADS),
-                inputs=[fluid_count, width, rows, stk.ERROR, stk.ERROR_NEIGHBORS],
+                inputs=[fluid_count, width, rows],
                 outputs=[self.count, needed, flags],
                 device=self.device,
             )
             if check is not None:
                 return
             self.total = int(needed.numpy()[0])
-            if not self._fit(self.total, fixed=True):
+            if not self._fit(self.total, rows=rows):
                 return
         raise RuntimeError(f"neighbour list: {self.total} slots needed after widening to {self.index.shape[0]}")
 
@@ -291,13 +289,13 @@ class NeighborList:
             )
         return self._row_build
 
-    def _fit(self, total: int, fixed: bool = False) -> bool:
-        """Grow the list to hold ``total`` entries, if it cannot; True if it grew (host path only)."""
+    def _fit(self, total: int, rows: int | None = None) -> bool:
+        """Grow the list to hold ``total`` entries, if it cannot; True if it grew (host path only). ``rows``: the
+        fixed-width layout's rows (``total`` is then the longest row times them)."""
         if self.index.shape[0] >= total:
             return False
-        if fixed:
-            # total = longest row x rows: rows 1/8 + 4 slots longer (a row gains a few neighbours a step at most)
-            rows = self.padded_rows(self.count.shape[0])
+        if rows is not None:
+            # rows 1/8 + 4 slots longer than the longest (a row gains a few neighbours a step at most)
             longest = total // rows
             self._allocate(rows * (longest + longest // 8 + 4))
             return True

@@ -25,6 +25,8 @@ and starts as count -> exclusive scan -> fill with half the grid queries.
 
 import warp as wp
 
+from .step import ERROR, ERROR_NEIGHBORS
+
 wp.set_module_options({"enable_backward": False})
 
 NEIGHBOR_SLICE = 32  # rows per slice of the sliced layout: one warp
@@ -132,8 +134,6 @@ def finish_fixed_rows(
     row_count: int,
     width: int,
     padded_rows: int,
-    error_slot: int,
-    error_code: int,
     # outputs
     neighbor_count: wp.array(dtype=wp.int32),
     needed: wp.array(dtype=wp.int32),
@@ -141,7 +141,8 @@ def finish_fixed_rows(
 ):
     # grid-stride over the rows (launched with FINISH_THREADS threads: a few atomics, not one a row): the
     # longest row gives the slots the layout needs (needed[0] = its length x padded_rows, zeroed before);
-    # a row longer than ``width`` was cut short, so it is emptied and flags[error_slot] = error_code
+    # a row longer than ``width`` was cut short, so it is emptied and the step flagged (flags[ERROR], as
+    # step.check_neighbor_capacity flags an overflowing two-pass list)
     t = wp.tid()
     longest = int(0)
     r = t
@@ -155,7 +156,7 @@ def finish_fixed_rows(
         # in int32: a product past 2^31 - 1 is reported as the largest that fits (the host then refuses the size)
         wp.atomic_max(needed, 0, wp.min(longest, 2147483647 / padded_rows) * padded_rows)
     if longest > width:
-        flags[error_slot] = error_code
+        flags[ERROR] = ERROR_NEIGHBORS
 
 
 @wp.kernel
