@@ -141,6 +141,7 @@ def _used(device) -> int:
 
 # graph forms timed at every size: (name, row kernels, a_ij cache, sliced neighbour rows, one-pass fixed-width
 # neighbour build); the *_2pass forms build the list as count -> scan -> fill (the engine before session 26)
+WARPS = 2  # dropsph_warp.kernels.lanes.WARPS, not imported at the top: the old engine's role runs this file too
 VARIANTS = (
     ("rows", True, False, False, True),
     ("rows_cached", True, True, False, True),  # session 25: the a_ij cache read by a block of lanes per row
@@ -150,6 +151,10 @@ VARIANTS = (
     ("threads_cached_sliced", False, True, True, True),
     ("rows_cached_2pass", True, True, False, False),
     ("threads_cached_sliced_2pass", False, True, True, False),
+    # session 27: a warp of lanes per particle, 8 particles a block, warp-shuffle sums (kernels/lanes.py); last, so
+    # that a failure there (it breaks the loop) costs none of the forms above
+    ("warps", WARPS, False, False, True),
+    ("warps_cached", WARPS, True, False, True),
 )
 FORMS = {name: form for name, *form in VARIANTS}
 

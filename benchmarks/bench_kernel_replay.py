@@ -28,6 +28,7 @@ from pathlib import Path
 import warp as wp
 
 from benchmarks.common import RESULTS, device_name, init_device, markdown_table, source_commit, write_json
+from dropsph_warp.kernels.lanes import THREADS, TILES, WARPS
 
 
 def _captured_step(solver, a, b, keep: int | None) -> tuple[object, list]:
@@ -84,12 +85,18 @@ def _prefix_seconds(sim, start: dict, keep: int | None, device, replays: int) ->
     return _replay_seconds(graph, sim.solver, device, replays), names
 
 
-def replay_size(n_target: float, device: str, folder: Path, replays: int) -> dict:
+ROW_FORMS = {"auto": None, "threads": THREADS, "tiles": TILES, "warps": WARPS}
+
+
+def replay_size(n_target: float, device: str, folder: Path, replays: int, form: str = "auto") -> dict:
+    """The replay study at ``n_target`` fluid particles with the passes in row form ``form`` (ROW_FORMS; auto: the
+    solver's default for the size)."""
     from benchmarks.bench_gpu_speed import PPE_SWEEPS, _scene_file
     from dropsph_warp import Simulation
     from dropsph_warp.scene_parser import parse_scene
 
-    sim = Simulation(parse_scene(_scene_file(n_target, folder)), device, fixed_ppe_iterations=PPE_SWEEPS)
+    spec = parse_scene(_scene_file(n_target, folder))
+    sim = Simulation(spec, device, fixed_ppe_iterations=PPE_SWEEPS, row_kernels=ROW_FORMS[form])
     for _ in range(2):
         sim.step()
     solver = sim.solver
@@ -123,7 +130,8 @@ def replay_size(n_target: float, device: str, folder: Path, replays: int) -> dic
     return {
         "n_target": n_target,
         "fluid": sim.fluid_count,
-        "row_kernels": bool(solver.rows),
+        "row_form": form,
+        "row_kernels": int(solver.rows),  # kernels/lanes.py: 0 THREADS, 1 TILES, 2 WARPS
         "cell_grid": cell_grid,
         "fixed_width_neighbors": bool(solver.neighbors.fixed),
         "frame_graph_mode": mode,
@@ -141,16 +149,18 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default=None)
     ap.add_argument("--sizes", type=float, nargs="+", default=[1e4])
     ap.add_argument("--replays", type=int, default=20, help="back-to-back replays a timing averages")
+    ap.add_argument("--forms", nargs="+", default=["auto"], choices=sorted(ROW_FORMS), help="row forms, each in turn")
     ap.add_argument("--tag", default=None)
     args = ap.parse_args(argv)
     device = init_device(args.device)
     tag = args.tag or ("gpu" if wp.get_device(device).is_cuda else "cpu")
     with tempfile.TemporaryDirectory() as tmp:
-        sizes = [replay_size(n, device, Path(tmp), args.replays) for n in args.sizes]
+        sizes = [replay_size(n, device, Path(tmp), args.replays, f) for n in args.sizes for f in args.forms]
     for s in sizes:
         print(
             f"N = {s['fluid']}: frame loop {s['frame_step_us']:.1f} us a step ({s['frame_graph_mode']}); "
-            f"one-step graph {s['step_graph_us']:.1f} us (rows {s['row_kernels']}, cell grid {s['cell_grid']}, "
+            f"one-step graph {s['step_graph_us']:.1f} us (row form {s['row_form']}: {s['row_kernels']}, "
+            f"cell grid {s['cell_grid']}, "
             f"fixed-width list {s['fixed_width_neighbors']}), {s['no_kernel_graph_us']:.1f} us of it with no kernel; "
             f"{s['launches_per_step']} launches"
         )

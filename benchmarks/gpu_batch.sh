@@ -28,7 +28,8 @@
 #             (session 25), against session 24's masked loops, on the frontier impact's state at R/dx $PPEOP_LEVELS
 #             (default "24 32 48") after 0.3 D0/U (benchmarks/bench_ppe_operator.py)
 #   kernel-replay  each kernel of the frame loop's step replayed on its own in a graph (benchmarks/bench_kernel_replay.py,
-#             session 26) at $REPLAY_SIZES (default "1e4 1e5 1e6") fluid particles of the speed benchmark's scene
+#             session 26) at $REPLAY_SIZES (default "1e4 1e5 1e6") fluid particles of the speed benchmark's scene, in the
+#             row forms $REPLAY_FORMS (default "auto"; "tiles warps" times both of session 27's forms)
 #   dt-trace  the frontier impact's dt against its limits and the guard, frame by frame, at R/dx $TRACE_RES (default
 #             32) to 2.2 D0/U (benchmarks/impact_dt_trace.py; session 21's R/dx 32 dt collapse, undiagnosed)
 #   ppe-probe the frontier impact at R/dx $TRACE_RES (32) traced to $PROBE_AT D0/U (default 1.15: session 23's H100
@@ -51,6 +52,9 @@
 #             scene at R/dx 16, h/dx 3 (the frontier's); JSON to profile_${TAG}-{drop3d,impact}.json; with
 #             $PROFILE_BASE (a checkout, e.g. .gpu/prev = git archive of an earlier commit, carried) the drop is
 #             profiled with that engine too, first, on the same card: profile_${TAG}-drop3d-base.json
+#   same-results  benchmarks/check_same_results.py on the card against .gpu/prev (write it with the `prev` part here
+#             first): each kernel form of this checkout against the same form of that one, bit for bit (session 27: the
+#             tile form's lane sums moved into kernels/lanes.py's functions)
 #   cudatests the tests that need a GPU (tests/test_cuda.py: CPU against CUDA; tests/test_wide_normal_rows.py: the
 #             CellGrid wide-normal row form against the HashGrid row form, bit for bit), with the CPU ones beside them
 #   prev      (run here, before the device calls) write .gpu/prev = git archive $PREV (default HEAD~1), the checkout
@@ -156,7 +160,11 @@ for part in "$@"; do
     cudatests)
       from_source
       timeout "$part_t" python3 -m pytest -q -rs -p no:cacheprovider tests/test_cuda.py tests/test_wide_normal_rows.py \
-        tests/test_cg_fused.py tests/test_reductions.py tests/test_dirichlet_rows.py \
+        tests/test_cg_fused.py tests/test_reductions.py tests/test_dirichlet_rows.py tests/test_warp_rows.py \
+        >>"$log" 2>&1 ;;
+    same-results)
+      PROFILE_BASE=.gpu/prev from_source
+      timeout "$part_t" python3 -m benchmarks.check_same_results --device cuda:0 --base .gpu/prev --tag "$tag" \
         >>"$log" 2>&1 ;;
     prev)
       write_checkout .gpu/prev "${PREV:-HEAD~1}" ;;
@@ -190,6 +198,7 @@ for part in "$@"; do
     kernel-replay)
       from_source
       timeout "$part_t" python3 -m benchmarks.bench_kernel_replay --device cuda:0 --sizes ${REPLAY_SIZES:-1e4 1e5 1e6} \
+        --forms ${REPLAY_FORMS:-auto} \
         --tag "$tag" >>"$log" 2>&1 ;;
     frontier-impact)
       from_source

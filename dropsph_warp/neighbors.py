@@ -261,8 +261,9 @@ class NeighborList:
 
         launch_rows(kernel, n, inputs, outputs, self.device, self._rows_in_use())
 
-    def _rows_in_use(self) -> bool:
-        return self.row_kernels and self.cell_grid and self._row_build is not False
+    def _rows_in_use(self) -> int:
+        # the row form (kernels/lanes.py) of the passes, or THREADS
+        return self.row_kernels if self.cell_grid and self._row_build is not False else False
 
     def check_row_build(self, particle_x: wp.array, fluid_count: int) -> bool:
         """Build the lists once with the CellGrid's row kernels and once with its thread kernels (host path, outside

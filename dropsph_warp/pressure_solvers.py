@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import warp as wp
 
 from .kernels import pressure as pk
+from .kernels.lanes import WARP_ROWS_BLOCK, WARPS
 from .reductions import make_dot, tile_count
 
 
@@ -92,12 +93,25 @@ class PressureOperator:
         wp.launch(pk.set_dirichlet_rows, dim=self.n, inputs=inputs, outputs=[p], device=self.device)
 
 
-def launch_rows(kernel, n: int, inputs, outputs, device, rows: bool) -> None:
-    """Launch a particle kernel: a row kernel (kernels/params.py) with a block of threads per particle if
-    ``rows``, else its thread-per-particle twin."""
+def launch_rows(kernel, n: int, inputs, outputs, device, rows: int) -> None:
+    """Launch a particle kernel in row form ``rows`` (kernels/lanes.py): a row kernel (kernels/params.py) as a
+    block of lanes per particle (TILES, or True), as a warp per particle in blocks of several particles (WARPS),
+    else (THREADS, or False) its thread-per-particle twin."""
     lanes = getattr(kernel, "dropsph_row_lanes", None)
     if lanes is None:
         wp.launch(kernel, dim=n, inputs=inputs, outputs=list(outputs), device=device)
+    elif rows == WARPS:
+        if not wp.get_device(device).is_cuda:
+            raise ValueError(f"{kernel.key}: the WARPS row form needs a CUDA device, not {device}")
+        dim = (n, lanes)
+        wp.launch(
+            kernel.dropsph_warps,
+            dim=dim,
+            inputs=inputs,
+            outputs=list(outputs),
+            block_dim=WARP_ROWS_BLOCK,
+            device=device,
+        )
     elif rows:
         wp.launch_tiled(kernel, dim=[n], inputs=inputs, outputs=list(outputs), block_dim=lanes, device=device)
     else:

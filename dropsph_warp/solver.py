@@ -33,6 +33,7 @@ from .frame_graph import FrameGraphSolver, StepInfo
 from .kernels import integrate as ik
 from .kernels import pressure as pk
 from .kernels import step as stk
+from .kernels.lanes import THREADS, TILES, WARPS
 from .model import Model, State
 from .pressure_solvers import PressureOperator, SolveResult, launch_rows, make_pressure_solver
 from .terms import StepContext, active_terms
@@ -43,8 +44,9 @@ class Solver(FrameGraphSolver):
 
     fixed_ppe_iterations: if set, the Jacobi PPE solve runs exactly this many sweeps with no residual
     check (comparable timings).
-    row_kernels: run the neighbour passes as row kernels (a block of threads per particle,
-    kernels/params.py) or thread-per-particle; None picks rows on a GPU below ``ROW_KERNEL_MAX_PARTICLES``
+    row_kernels: the neighbour passes' form (kernels/lanes.py): THREADS (False, a thread per particle), TILES
+    (True, a block of ROW_LANES threads per particle, kernels/params.py) or WARPS (a warp per particle, several
+    particles a block; CUDA only); None picks ``DEFAULT_ROW_FORM`` on a GPU below ``ROW_KERNEL_MAX_PARTICLES``
     fluid particles (benchmarks/bench_gpu_speed.py) and threads on the CPU.
     sliced_neighbors: lay the neighbour rows out in warp-wide slices (:class:`NeighborList`); None: on a GPU
     with thread kernels (coalesced row reads), compact rows otherwise.  The same sums either way.
@@ -58,13 +60,14 @@ class Solver(FrameGraphSolver):
     # threads with the a_ij cache at 0.58 ms at 1e4, but on a drop that earlier forms had spread (half the
     # neighbours), so that is no evidence against rows there; at 1e6 (16.8 vs 39.5 ms) it is
     ROW_KERNEL_MAX_PARTICLES = 30_000
+    DEFAULT_ROW_FORM = TILES  # the row form a CUDA device takes below ROW_KERNEL_MAX_PARTICLES
 
     def __init__(
         self,
         model: Model,
         record_launches: bool = False,
         fixed_ppe_iterations: int | None = None,
-        row_kernels: bool | None = None,
+        row_kernels: bool | int | None = None,
         cache_ppe_coefficients: bool | None = None,
         sliced_neighbors: bool | None = None,
     ):
@@ -107,9 +110,11 @@ class Solver(FrameGraphSolver):
         self.allocated_for = n
         self._graphs.clear()
         if self.row_kernels is None:
-            self.rows = wp.get_device(d).is_cuda and n < self.ROW_KERNEL_MAX_PARTICLES
+            self.rows = (
+                self.DEFAULT_ROW_FORM if wp.get_device(d).is_cuda and n < self.ROW_KERNEL_MAX_PARTICLES else False
+            )
         else:
-            self.rows = self.row_kernels
+            self.rows = self._row_form(self.row_kernels)
         self._choose_neighbor_layout()
 
     def _choose_neighbor_layout(self) -> None:
@@ -124,9 +129,22 @@ class Solver(FrameGraphSolver):
         if not self.cache_ppe_coefficients:
             self.ppe_coefficients = None
 
-    def set_row_kernels(self, rows: bool) -> None:
-        """Switch between row and thread-per-particle kernels (drops captured graphs)."""
-        self.row_kernels = self.rows = rows
+    def _row_form(self, rows: bool | int) -> int:
+        form = int(rows)
+        if form not in (THREADS, TILES, WARPS):
+            raise ValueError(f"row_kernels = {rows!r}: allowed are False / THREADS, True / TILES and WARPS (0, 1, 2)")
+        if form == WARPS and not wp.get_device(self.device).is_cuda:
+            raise ValueError(
+                f"row_kernels = WARPS (a warp of shuffling lanes per particle) needs a CUDA device, not {self.device}: "
+                "use TILES or THREADS there"
+            )
+        return form
+
+    def set_row_kernels(self, rows: bool | int) -> None:
+        """Switch the particle passes' form (drops captured graphs): THREADS (False, a thread per particle), TILES
+        (True, a block of ROW_LANES lanes per particle) or WARPS (a warp of lanes per particle, several a block; CUDA
+        only), see kernels/lanes.py."""
+        self.row_kernels = self.rows = self._row_form(rows)
         self._choose_neighbor_layout()
         self._graphs.clear()
 

@@ -20,6 +20,7 @@ counts (cell_start) -> ``scatter_points`` (atomic cursor per slot: an arbitrary 
 
 import warp as wp
 
+from .lanes import row_ops
 from .neighbors import append_entry, fill_row_bounds, is_neighbor
 from .params import row_kernel_pair
 
@@ -178,6 +179,7 @@ def _count_neighbors_cells(rows: bool):
     # Row form (a block of lanes per particle, the GPU's small scenes): the query's cells (27 in 3D) cut into
     # contiguous runs, one per lane, the lanes' counts added by a tile sum
     row_wp = wp if rows else None
+    lane_ops = row_ops(rows)  # the form's lane sums (kernels/lanes.py)
 
     def count_neighbors_cells(
         particle_x: wp.array(dtype=wp.vec3),
@@ -192,7 +194,7 @@ def _count_neighbors_cells(rows: bool):
     ):
         if wp.static(rows):
             i, lane = row_wp.tid()
-            lanes = wp.block_dim()
+            lanes = wp.static(lane_ops.lanes)()
         else:
             i = wp.tid()
             lane = int(0)
@@ -205,7 +207,7 @@ def _count_neighbors_cells(rows: bool):
             i, xi, radius * radius, q0, q1, lo, nx, nxy, dims, particle_x, cell_start, cell_count, cell_points
         )
         if wp.static(rows):
-            n = wp.tile_extract(wp.tile_sum(wp.tile(n)), 0)
+            n = wp.static(lane_ops.sum)(n)
         if lane == 0:
             neighbor_count[i] = n
 
@@ -218,6 +220,7 @@ def _fill_neighbors_cells(rows: bool, fixed: bool):
     # from this grid (row i at fixed_row_start, ``size`` = the width, its length written here), else
     # fill_neighbors (row i at neighbor_start[i] from count -> scan, ``size`` = the list's capacity)
     row_wp = wp if rows else None
+    lane_ops = row_ops(rows)  # the form's lane sums (kernels/lanes.py)
 
     def fill_neighbors_cells(
         particle_x: wp.array(dtype=wp.vec3),
@@ -236,7 +239,7 @@ def _fill_neighbors_cells(rows: bool, fixed: bool):
     ):
         if wp.static(rows):
             i, lane = row_wp.tid()
-            lanes = wp.block_dim()
+            lanes = wp.static(lane_ops.lanes)()
         else:
             i = wp.tid()
             lane = int(0)
@@ -251,10 +254,9 @@ def _fill_neighbors_cells(rows: bool, fixed: bool):
         n = int(0)  # the row's length
         if wp.static(rows):
             mine = _count_cells(i, xi, r2, q0, q1, lo, nx, nxy, dims, particle_x, cell_start, cell_count, cell_points)
-            lane_counts = wp.tile(mine)
-            k += wp.tile_extract(wp.tile_scan_exclusive(lane_counts), lane) * stride
+            k += wp.static(lane_ops.scan)(mine, lane) * stride
             if wp.static(fixed):
-                n = wp.tile_extract(wp.tile_sum(lane_counts), 0)
+                n = wp.static(lane_ops.sum)(mine)
             else:
                 n = neighbor_count[i]  # count_neighbors_cells'
         for q in range(q0, q1):

@@ -40,6 +40,7 @@ Both estimators take fluid neighbours only (a wall is handled by the wetting ter
 import warp as wp
 
 from .cell_grid import cell_slot, query_start, query_stop
+from .lanes import row_ops
 from .params import SphParams, row_kernel_pair
 from .sph_kernels import cubic_grad, cubic_w
 
@@ -133,6 +134,7 @@ def lane_offset(k: int, lane: int, stride: int):
 
 def _wide_normals_grid(rows: bool):
     row_wp = wp if rows else None  # see row_kernel_pair: the row form's tid only
+    lane_ops = row_ops(rows)  # the form's lane sums (kernels/lanes.py)
 
     def compute_wide_normals(
         grid: wp.uint64,
@@ -152,7 +154,7 @@ def _wide_normals_grid(rows: bool):
         # kernel gradients, the costly part of ~3400 candidates in 3D, are spread over the lanes)
         if wp.static(rows):
             i, lane = row_wp.tid()
-            stride = wp.block_dim()
+            stride = wp.static(lane_ops.lanes)()
         else:
             i = wp.tid()
             lane = int(0)
@@ -174,7 +176,7 @@ def _wide_normals_grid(rows: bool):
             else:
                 grad_c += wide_gradient_term(i, j, xi, particle_x, params, wide, wide_norm)
         if wp.static(rows):
-            grad_c = wp.tile_extract(wp.tile_sum(wp.tile(grad_c, preserve_type=True)), 0)
+            grad_c = wp.static(lane_ops.sum)(grad_c)
         if lane == 0:
             wide_normal[i] = -grad_c
 
@@ -183,6 +185,7 @@ def _wide_normals_grid(rows: bool):
 
 def _wide_normals_cells(rows: bool):
     row_wp = wp if rows else None
+    lane_ops = row_ops(rows)  # the form's lane sums (kernels/lanes.py)
 
     def compute_wide_normals_cells(
         particle_x: wp.array(dtype=wp.vec3),
@@ -208,7 +211,7 @@ def _wide_normals_cells(rows: bool):
         # own candidates (the k-th of the query is lane k % block_dim's) instead of walking all ~3400 in 3D
         if wp.static(rows):
             i, lane = row_wp.tid()
-            stride = wp.block_dim()
+            stride = wp.static(lane_ops.lanes)()
         else:
             i = wp.tid()
             lane = int(0)
@@ -241,7 +244,7 @@ def _wide_normals_cells(rows: bool):
                             grad_c += wide_gradient_term(i, cell_points[m], xi, particle_x, params, wide, wide_norm)
                     k += count
         if wp.static(rows):
-            grad_c = wp.tile_extract(wp.tile_sum(wp.tile(grad_c, preserve_type=True)), 0)
+            grad_c = wp.static(lane_ops.sum)(grad_c)
         if lane == 0:
             wide_normal[i] = -grad_c
 
@@ -258,6 +261,7 @@ compute_wide_normals_cells, compute_wide_normals_cells_plain = row_kernel_pair(
 
 def _surface_curvature(rows: bool):
     row_wp = wp if rows else None
+    lane_ops = row_ops(rows)  # the form's lane sums (kernels/lanes.py)
 
     def compute_surface_curvature(
         particle_x: wp.array(dtype=wp.vec3),
@@ -278,7 +282,7 @@ def _surface_curvature(rows: bool):
         # surface_pressure = sigma kappa on free-surface particles (0 elsewhere); see the module docstring
         if wp.static(rows):
             i, lane = row_wp.tid()
-            stride = wp.block_dim()
+            stride = wp.static(lane_ops.lanes)()
         else:
             i = wp.tid()
             lane = int(0)
@@ -339,13 +343,13 @@ def _surface_curvature(rows: bool):
                         weight += w
                         outward = wp.max(outward, along)
         if wp.static(rows):
-            div_n = wp.tile_extract(wp.tile_sum(wp.tile(div_n)), 0)
-            div_x = wp.tile_extract(wp.tile_sum(wp.tile(div_x)), 0)
-            moment = wp.tile_extract(wp.tile_sum(wp.tile(moment, preserve_type=True)), 0)
-            grad_n = wp.tile_extract(wp.tile_sum(wp.tile(grad_n, preserve_type=True)), 0)
-            offset = wp.tile_extract(wp.tile_sum(wp.tile(offset)), 0)
-            weight = wp.tile_extract(wp.tile_sum(wp.tile(weight)), 0)
-            outward = wp.tile_extract(wp.tile_max(wp.tile(outward)), 0)
+            div_n = wp.static(lane_ops.sum)(div_n)
+            div_x = wp.static(lane_ops.sum)(div_x)
+            moment = wp.static(lane_ops.sum)(moment)
+            grad_n = wp.static(lane_ops.sum)(grad_n)
+            offset = wp.static(lane_ops.sum)(offset)
+            weight = wp.static(lane_ops.sum)(weight)
+            outward = wp.static(lane_ops.max)(outward)
         kappa = float(0.0)
         have = False
         if wide_ok and layer and div_x > 0.1:

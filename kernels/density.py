@@ -3,6 +3,7 @@ kernel-gradient renormalisation matrix (Bonet & Lok 1999), counting wall particl
 
 import warp as wp
 
+from .lanes import row_ops
 from .params import SphParams, row_kernel_pair
 from .sph_kernels import cubic_grad, cubic_w
 
@@ -11,6 +12,7 @@ wp.set_module_options({"enable_backward": False})
 
 def _make_compute_geometry(rows: bool):
     row_wp = wp if rows else None  # the row form's 2D wp.tid() (see row_kernel_pair)
+    lane_ops = row_ops(rows)  # the form's lane sums (kernels/lanes.py)
 
     def compute_geometry(
         particle_x: wp.array(dtype=wp.vec3),
@@ -26,7 +28,7 @@ def _make_compute_geometry(rows: bool):
     ):
         if wp.static(rows):
             i, lane = row_wp.tid()
-            stride = wp.block_dim()
+            stride = wp.static(lane_ops.lanes)()
         else:
             i = wp.tid()
             lane = int(0)
@@ -55,10 +57,10 @@ def _make_compute_geometry(rows: bool):
             m += vol * wp.outer(gw, -rij)
             k += stride * params.neighbor_stride
         if wp.static(rows):
-            rho = wp.tile_extract(wp.tile_sum(wp.tile(rho)), 0)
-            div = wp.tile_extract(wp.tile_sum(wp.tile(div)), 0)
-            grad_c = wp.tile_extract(wp.tile_sum(wp.tile(grad_c, preserve_type=True)), 0)
-            m = wp.tile_extract(wp.tile_sum(wp.tile(m, preserve_type=True)), 0)
+            rho = wp.static(lane_ops.sum)(rho)
+            div = wp.static(lane_ops.sum)(div)
+            grad_c = wp.static(lane_ops.sum)(grad_c)
+            m = wp.static(lane_ops.sum)(m)
         if lane == 0:
             if params.dimension == 2:
                 m[2, 2] = 1.0

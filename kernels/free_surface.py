@@ -21,6 +21,7 @@ PPE (a 3D sheet's collapse jet blew up there: 11 particles 0.3 dx apart, CG to p
 
 import warp as wp
 
+from .lanes import row_ops
 from .params import SphParams, row_kernel_pair
 
 wp.set_module_options({"enable_backward": False})
@@ -30,6 +31,7 @@ INTERIOR_MIN_FILL = 0.4  # of the lattice neighbour count: a flat free surface's
 
 def _make_compute_free_surface(rows: bool):
     row_wp = wp if rows else None  # the row form's 2D wp.tid() (see row_kernel_pair)
+    lane_ops = row_ops(rows)  # the form's lane sums (kernels/lanes.py)
 
     def compute_free_surface(
         particle_x: wp.array(dtype=wp.vec3),
@@ -47,7 +49,7 @@ def _make_compute_free_surface(rows: bool):
     ):
         if wp.static(rows):
             i, lane = row_wp.tid()
-            stride = wp.block_dim()
+            stride = wp.static(lane_ops.lanes)()
         else:
             i = wp.tid()
             lane = int(0)
@@ -84,7 +86,7 @@ def _make_compute_free_surface(rows: bool):
                         empty = 0
                 k += stride * params.neighbor_stride
         if wp.static(rows):
-            empty = wp.tile_extract(wp.tile_min(wp.tile(empty)), 0)
+            empty = wp.static(lane_ops.min)(empty)
         if lane == 0:
             if scan == 1 and empty == 1:
                 flag = 1

@@ -2,6 +2,8 @@
 
 import warp as wp
 
+from .lanes import THREADS, TILES, WARPS
+
 wp.set_module_options({"enable_backward": False})
 
 
@@ -38,28 +40,48 @@ class SphParams:
 ROW_LANES = 32
 
 
-def row_kernel(plain):
-    """Decorator: mark a kernel as the row form of the thread-per-particle kernel ``plain``."""
+def row_kernel(plain, warps=None):
+    """Decorator: mark a kernel as the row form (TILES, kernels/lanes.py) of the thread-per-particle kernel
+    ``plain``, with ``warps`` its WARPS twin (the same source with warp shuffles; CUDA only)."""
 
     def mark(kernel):
         kernel.dropsph_row_lanes = ROW_LANES
         kernel.dropsph_plain = plain
+        kernel.dropsph_warps = warps
         return kernel
 
     return mark
 
 
-def row_kernel_pair(make, name: str):
-    """The row kernel ``name`` and its thread twin ``name + "_plain"`` built from one source.
+def warps_kernel(function, name: str, source_module: str):
+    """The WARPS form of a row kernel: built in a Warp module of its own, ``<source_module>_warps``, so that a
+    CPU run (which never launches it) never builds its CUDA-only shuffles, and the tile module's hash is its own."""
+    module = f"{source_module}_warps"
+    wp.set_module_options({"enable_backward": False}, module=module)
+    return wp.kernel(function, name=f"{name}_warps", module=module)
 
-    ``make(rows)`` returns the kernel's Python function; its ``if wp.static(rows):`` branches (resolved when
-    the kernel is built, so the other form's code is never generated) take the particle and lane from
-    ``wp.tid()``, stride by ``wp.block_dim()`` and add the lanes' parts with tile sums, or take one lane
-    and stride 1.  Returns ``(row, plain)``, the row kernel marked as :func:`row_kernel` of ``plain``.
+
+def row_kernel_pair(make, name: str):
+    """The row kernel ``name``, its thread twin ``name + "_plain"`` and its warp twin ``name + "_warps"``, built
+    from one source.
+
+    ``make(form)`` (form: THREADS, TILES or WARPS of kernels/lanes.py) returns the kernel's Python function; its
+    ``if wp.static(rows):`` branches (resolved when the kernel is built, so the other forms' code is never
+    generated) take the particle and lane from ``wp.tid()``, stride by the form's ``lanes()`` and combine the
+    lanes' parts with the form's ``sum`` / ``max`` / ``min`` (``lane_ops = row_ops(form)``, called as
+    ``wp.static(lane_ops.sum)(x)``), or take one lane and stride 1.  Returns ``(row, plain)``, the row kernel
+    marked as :func:`row_kernel` of ``plain`` with its warp twin.
 
     Warp infers a kernel's launch dimensionality from every ``wp.tid()`` unpacking in its source, dead
     ``wp.static`` branches included: ``i, lane = wp.tid()`` would make the thread form 2D and cost it the
     CPU's linear-index fast path (passes 3-14 % slower at 1e4 particles, measured).  So the factory calls
-    the row form's ``tid`` through ``row_wp = wp if rows else None``, the warp module in the row form only."""
-    plain = wp.kernel(make(False), name=f"{name}_plain")
-    return row_kernel(plain)(wp.kernel(make(True), name=name)), plain
+    the row form's ``tid`` through ``row_wp = wp if rows else None``, the warp module in the row forms only."""
+    plain = wp.kernel(make(THREADS), name=f"{name}_plain")
+    return row_kernel_forms(make, name, plain), plain
+
+
+def row_kernel_forms(make, name: str, plain):
+    """The row kernel ``name`` (TILES) with its warp twin (WARPS), both from ``make(form)`` as in
+    :func:`row_kernel_pair`, for a thread twin ``plain`` written apart."""
+    warps = warps_kernel(make(WARPS), name, make.__module__)
+    return row_kernel(plain, warps)(wp.kernel(make(TILES), name=name))

@@ -50,7 +50,8 @@ collapses of the ghost-filled impacts).  At half weight: no ringing (0-0.8%), th
 
 import warp as wp
 
-from .params import SphParams, row_kernel, row_kernel_pair
+from .lanes import row_ops
+from .params import SphParams, row_kernel_forms, row_kernel_pair
 from .sph_kernels import cubic_grad, laplacian_factor
 from .step import DENSITY_DT, DT
 
@@ -102,6 +103,7 @@ def ppe_coefficient(rij: wp.vec3, r: float, params: SphParams):
 
 def _make_compute_ppe_system(rows: bool):
     row_wp = wp if rows else None  # the row form's 2D wp.tid() (see row_kernel_pair)
+    lane_ops = row_ops(rows)  # the form's lane sums (kernels/lanes.py)
 
     def compute_ppe_system(
         particle_x: wp.array(dtype=wp.vec3),
@@ -128,7 +130,7 @@ def _make_compute_ppe_system(rows: bool):
     ):
         if wp.static(rows):
             i, lane = row_wp.tid()
-            stride = wp.block_dim()
+            stride = wp.static(lane_ops.lanes)()
         else:
             i = wp.tid()
             lane = int(0)
@@ -177,13 +179,13 @@ def _make_compute_ppe_system(rows: bool):
                     wall += a * wall_ghost_offset(xi, ui, grad_prev, xj, wn, rho0, dt, not surface, params.gravity)
                 k += stride * params.neighbor_stride
         if wp.static(rows):
-            div = wp.tile_extract(wp.tile_sum(wp.tile(div)), 0)
-            diag = wp.tile_extract(wp.tile_sum(wp.tile(diag)), 0)
-            wall = wp.tile_extract(wp.tile_sum(wp.tile(wall)), 0)
-            moment = wp.tile_extract(wp.tile_sum(wp.tile(moment, preserve_type=True)), 0)
-            near_surface = wp.tile_extract(wp.tile_max(wp.tile(near_surface)), 0)
-            dirichlet = wp.tile_extract(wp.tile_sum(wp.tile(dirichlet)), 0)
-            wall_weight = wp.tile_extract(wp.tile_sum(wp.tile(wall_weight)), 0)
+            div = wp.static(lane_ops.sum)(div)
+            diag = wp.static(lane_ops.sum)(diag)
+            wall = wp.static(lane_ops.sum)(wall)
+            moment = wp.static(lane_ops.sum)(moment)
+            near_surface = wp.static(lane_ops.max)(near_surface)
+            dirichlet = wp.static(lane_ops.sum)(dirichlet)
+            wall_weight = wp.static(lane_ops.sum)(wall_weight)
         if lane == 0:
             if ghost_row:
                 p_air = float(0.0)
@@ -238,6 +240,7 @@ compute_ppe_system, compute_ppe_system_plain = row_kernel_pair(_make_compute_ppe
 # The operator and the Jacobi sweep are the PPE's inner loop (20+ passes a step): row kernels (params.py).
 def _make_apply_ppe_operator(rows: bool):
     row_wp = wp if rows else None  # the row form's 2D wp.tid() (see row_kernel_pair)
+    lane_ops = row_ops(rows)  # the form's lane sums (kernels/lanes.py)
 
     def apply_ppe_operator(
         particle_x: wp.array(dtype=wp.vec3),
@@ -253,7 +256,7 @@ def _make_apply_ppe_operator(rows: bool):
     ):
         if wp.static(rows):
             i, lane = row_wp.tid()
-            stride = wp.block_dim()
+            stride = wp.static(lane_ops.lanes)()
         else:
             i = wp.tid()
             lane = int(0)
@@ -275,7 +278,7 @@ def _make_apply_ppe_operator(rows: bool):
                     acc += ppe_coefficient(rij, r, params) * (pi - pressure[j])
                 k += stride * params.neighbor_stride
         if wp.static(rows):
-            acc = wp.tile_extract(wp.tile_sum(wp.tile(acc)), 0)
+            acc = wp.static(lane_ops.sum)(acc)
         if lane == 0:
             if surface:
                 result[i] = pi
@@ -292,6 +295,7 @@ apply_ppe_operator, apply_ppe_operator_plain = row_kernel_pair(_make_apply_ppe_o
 
 def _make_solve_jacobi_sweep(rows: bool):
     row_wp = wp if rows else None  # the row form's 2D wp.tid() (see row_kernel_pair)
+    lane_ops = row_ops(rows)  # the form's lane sums (kernels/lanes.py)
 
     def solve_jacobi_sweep(
         particle_x: wp.array(dtype=wp.vec3),
@@ -309,7 +313,7 @@ def _make_solve_jacobi_sweep(rows: bool):
     ):
         if wp.static(rows):
             i, lane = row_wp.tid()
-            stride = wp.block_dim()
+            stride = wp.static(lane_ops.lanes)()
         else:
             i = wp.tid()
             lane = int(0)
@@ -333,7 +337,7 @@ def _make_solve_jacobi_sweep(rows: bool):
                         off += a * pressure_in[j]
                 k += stride * params.neighbor_stride
         if wp.static(rows):
-            off = wp.tile_extract(wp.tile_sum(wp.tile(off)), 0)
+            off = wp.static(lane_ops.sum)(off)
         if lane == 0:
             if surface:
                 pressure_out[i] = 0.0  # a Dirichlet row: p_D (0, or the Laplace pressure) is written after the solve
@@ -483,83 +487,101 @@ def solve_jacobi_sweep_cached_plain(
     pressure_out[i] = (1.0 - relaxation) * pressure_in[i] + relaxation * p_jacobi
 
 
-@row_kernel(apply_ppe_operator_cached_plain)
-@wp.kernel
-def apply_ppe_operator_cached(
-    particle_free_surface: wp.array(dtype=wp.int32),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    ppe_coefficient_cache: wp.array(dtype=float),
-    params: SphParams,
-    ppe_ghost: wp.array(dtype=float),
-    pressure: wp.array(dtype=float),
-    # outputs
-    result: wp.array(dtype=float),
-):
-    # apply_ppe_operator_cached_plain as a row kernel: the lanes split the row as apply_ppe_operator's row form does,
-    # so with the a_ij it stored it gives that form's sums bit for bit (a block shares i: its lanes return together)
-    i, lane = wp.tid()
-    pi = pressure[i]
-    ghost = params.ghost_fill != 0
-    if particle_free_surface[i] != 0 and not ghost:
+def _make_apply_ppe_operator_cached(rows: int):
+    # the row forms (TILES, WARPS) only: apply_ppe_operator_cached_plain is written apart (four loads in flight)
+    lane_ops = row_ops(rows)  # the form's lane sums (kernels/lanes.py)
+
+    def apply_ppe_operator_cached(
+        particle_free_surface: wp.array(dtype=wp.int32),
+        neighbor_start: wp.array(dtype=wp.int32),
+        neighbor_count: wp.array(dtype=wp.int32),
+        neighbor_index: wp.array(dtype=wp.int32),
+        ppe_coefficient_cache: wp.array(dtype=float),
+        params: SphParams,
+        ppe_ghost: wp.array(dtype=float),
+        pressure: wp.array(dtype=float),
+        # outputs
+        result: wp.array(dtype=float),
+    ):
+        # apply_ppe_operator_cached_plain as a row kernel: the lanes split the row as apply_ppe_operator's row form
+        # does, so with the a_ij it stored it gives that form's sums bit for bit (a row's lanes return together)
+        i, lane = wp.tid()
+        pi = pressure[i]
+        ghost = params.ghost_fill != 0
+        if particle_free_surface[i] != 0 and not ghost:
+            if lane == 0:
+                result[i] = pi
+            return
+        s = params.neighbor_stride
+        step = wp.static(lane_ops.lanes)() * s
+        acc = float(0.0)
+        k = neighbor_start[i] + lane * s
+        end = neighbor_start[i] + neighbor_count[i] * s
+        while k < end:
+            j = neighbor_index[k]
+            if j < params.fluid_count:
+                acc += ppe_coefficient_cache[k] * (pi - pressure[j])
+            k += step
+        acc = wp.static(lane_ops.sum)(acc)
         if lane == 0:
-            result[i] = pi
-        return
-    s = params.neighbor_stride
-    step = wp.block_dim() * s
-    acc = float(0.0)
-    k = neighbor_start[i] + lane * s
-    end = neighbor_start[i] + neighbor_count[i] * s
-    while k < end:
-        j = neighbor_index[k]
-        if j < params.fluid_count:
-            acc += ppe_coefficient_cache[k] * (pi - pressure[j])
-        k += step
-    acc = wp.tile_extract(wp.tile_sum(wp.tile(acc)), 0)
-    if lane == 0:
-        if ghost:
-            acc += ppe_ghost[i] * pi
-        result[i] = acc
+            if ghost:
+                acc += ppe_ghost[i] * pi
+            result[i] = acc
+
+    return apply_ppe_operator_cached
 
 
-@row_kernel(solve_jacobi_sweep_cached_plain)
-@wp.kernel
-def solve_jacobi_sweep_cached(
-    particle_free_surface: wp.array(dtype=wp.int32),
-    neighbor_start: wp.array(dtype=wp.int32),
-    neighbor_count: wp.array(dtype=wp.int32),
-    neighbor_index: wp.array(dtype=wp.int32),
-    ppe_coefficient_cache: wp.array(dtype=float),
-    params: SphParams,
-    ppe_rhs: wp.array(dtype=float),
-    ppe_diag: wp.array(dtype=float),
-    relaxation: float,
-    pressure_in: wp.array(dtype=float),
-    # outputs
-    pressure_out: wp.array(dtype=float),
-):
-    # solve_jacobi_sweep_cached_plain as a row kernel (the lanes split the row as solve_jacobi_sweep's row form)
-    i, lane = wp.tid()
-    ghost = params.ghost_fill != 0
-    if particle_free_surface[i] != 0 and not ghost:
+apply_ppe_operator_cached = row_kernel_forms(
+    _make_apply_ppe_operator_cached, "apply_ppe_operator_cached", apply_ppe_operator_cached_plain
+)
+
+
+def _make_solve_jacobi_sweep_cached(rows: int):
+    # the row forms (TILES, WARPS) only: solve_jacobi_sweep_cached_plain is written apart (four loads in flight)
+    lane_ops = row_ops(rows)  # the form's lane sums (kernels/lanes.py)
+
+    def solve_jacobi_sweep_cached(
+        particle_free_surface: wp.array(dtype=wp.int32),
+        neighbor_start: wp.array(dtype=wp.int32),
+        neighbor_count: wp.array(dtype=wp.int32),
+        neighbor_index: wp.array(dtype=wp.int32),
+        ppe_coefficient_cache: wp.array(dtype=float),
+        params: SphParams,
+        ppe_rhs: wp.array(dtype=float),
+        ppe_diag: wp.array(dtype=float),
+        relaxation: float,
+        pressure_in: wp.array(dtype=float),
+        # outputs
+        pressure_out: wp.array(dtype=float),
+    ):
+        # solve_jacobi_sweep_cached_plain as a row kernel (the lanes split the row as solve_jacobi_sweep's row form)
+        i, lane = wp.tid()
+        ghost = params.ghost_fill != 0
+        if particle_free_surface[i] != 0 and not ghost:
+            if lane == 0:
+                pressure_out[i] = 0.0
+            return
+        s = params.neighbor_stride
+        step = wp.static(lane_ops.lanes)() * s
+        off = float(0.0)
+        k = neighbor_start[i] + lane * s
+        end = neighbor_start[i] + neighbor_count[i] * s
+        while k < end:
+            j = neighbor_index[k]
+            if j < params.fluid_count:
+                off += ppe_coefficient_cache[k] * pressure_in[j]
+            k += step
+        off = wp.static(lane_ops.sum)(off)
         if lane == 0:
-            pressure_out[i] = 0.0
-        return
-    s = params.neighbor_stride
-    step = wp.block_dim() * s
-    off = float(0.0)
-    k = neighbor_start[i] + lane * s
-    end = neighbor_start[i] + neighbor_count[i] * s
-    while k < end:
-        j = neighbor_index[k]
-        if j < params.fluid_count:
-            off += ppe_coefficient_cache[k] * pressure_in[j]
-        k += step
-    off = wp.tile_extract(wp.tile_sum(wp.tile(off)), 0)
-    if lane == 0:
-        p_jacobi = (ppe_rhs[i] + off) / ppe_diag[i]
-        pressure_out[i] = (1.0 - relaxation) * pressure_in[i] + relaxation * p_jacobi
+            p_jacobi = (ppe_rhs[i] + off) / ppe_diag[i]
+            pressure_out[i] = (1.0 - relaxation) * pressure_in[i] + relaxation * p_jacobi
+
+    return solve_jacobi_sweep_cached
+
+
+solve_jacobi_sweep_cached = row_kernel_forms(
+    _make_solve_jacobi_sweep_cached, "solve_jacobi_sweep_cached", solve_jacobi_sweep_cached_plain
+)
 
 
 @wp.func
@@ -691,6 +713,7 @@ def solve_cg_direction(
 
 def _make_apply_pressure_correction(rows: bool):
     row_wp = wp if rows else None  # the row form's 2D wp.tid() (see row_kernel_pair)
+    lane_ops = row_ops(rows)  # the form's lane sums (kernels/lanes.py)
 
     def apply_pressure_correction(
         particle_x: wp.array(dtype=wp.vec3),
@@ -715,7 +738,7 @@ def _make_apply_pressure_correction(rows: bool):
         # u^{n+1} = u* - dt / rho0 L_i sum_j V (p_j - p_i) grad W_ij  (renormalised, first-order consistent)
         if wp.static(rows):
             i, lane = row_wp.tid()
-            stride = wp.block_dim()
+            stride = wp.static(lane_ops.lanes)()
         else:
             i = wp.tid()
             lane = int(0)
@@ -754,7 +777,7 @@ def _make_apply_pressure_correction(rows: bool):
             g += params.volume * (dp + shift) * cubic_grad(rij, r, params.support, params.kernel_norm)
             k += stride * params.neighbor_stride
         if wp.static(rows):
-            g = wp.tile_extract(wp.tile_sum(wp.tile(g, preserve_type=True)), 0)
+            g = wp.static(lane_ops.sum)(g)
         if lane == 0:
             grad_p = g  # a ghost row's support is full: no renormalisation
             if not ghost_row:

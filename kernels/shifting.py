@@ -29,6 +29,7 @@ U is the step's maximum speed (as Xu et al. 2009), not the particle's own: stagn
 
 import warp as wp
 
+from .lanes import row_ops
 from .params import SphParams, row_kernel_pair
 from .sph_kernels import cubic_w
 from .step import DT, MAX_SPEED
@@ -38,6 +39,7 @@ wp.set_module_options({"enable_backward": False})
 
 def _make_apply_shifting(rows: bool):
     row_wp = wp if rows else None  # the row form's 2D wp.tid() (see row_kernel_pair)
+    lane_ops = row_ops(rows)  # the form's lane sums (kernels/lanes.py)
 
     def apply_shifting(
         particle_x_start: wp.array(dtype=wp.vec3),
@@ -58,7 +60,7 @@ def _make_apply_shifting(rows: bool):
     ):
         if wp.static(rows):
             i, lane = row_wp.tid()
-            stride = wp.block_dim()
+            stride = wp.static(lane_ops.lanes)()
         else:
             i = wp.tid()
             lane = int(0)
@@ -100,13 +102,13 @@ def _make_apply_shifting(rows: bool):
                     count += 1.0
             k += stride * params.neighbor_stride
         if wp.static(rows):
-            near = wp.tile_extract(wp.tile_max(wp.tile(near)), 0)
+            near = wp.static(lane_ops.max)(near)
             if surface_normal == 1:
-                surface_n = wp.tile_extract(wp.tile_sum(wp.tile(surface_n, preserve_type=True)), 0)
+                surface_n = wp.static(lane_ops.sum)(surface_n)
             if repulsion > 0.0:
-                push = wp.tile_extract(wp.tile_sum(wp.tile(push, preserve_type=True)), 0)
-                distance_sum = wp.tile_extract(wp.tile_sum(wp.tile(distance_sum)), 0)
-                count = wp.tile_extract(wp.tile_sum(wp.tile(count)), 0)
+                push = wp.static(lane_ops.sum)(push)
+                distance_sum = wp.static(lane_ops.sum)(distance_sum)
+                count = wp.static(lane_ops.sum)(count)
         if lane == 0:
             max_speed = float(scalars[MAX_SPEED])
             dt = float(scalars[DT])

@@ -11,6 +11,7 @@ unconverged PPE solves, then the step guard's retry flag, attempt and counters].
 
 import warp as wp
 
+from .lanes import row_ops
 from .params import ROW_LANES, row_kernel_pair
 
 wp.set_module_options({"enable_backward": False})
@@ -84,6 +85,7 @@ def _make_compute_step_maxima(rows: bool):
     # grid-stride over the particles by all the launch's threads (``blocks`` rows of lanes, or ``blocks`` threads);
     # the row form takes the max over a block's lanes first, so one thread in 32 raises the stored maxima
     row_wp = wp if rows else None
+    lane_ops = row_ops(rows)  # the form's lane sums (kernels/lanes.py)
 
     def compute_step_maxima(
         particle_v: wp.array(dtype=wp.vec3),
@@ -97,7 +99,7 @@ def _make_compute_step_maxima(rows: bool):
         # maxima[0] = max |u|, maxima[1] = max |a| (max is order-free, so the result is exact in either form)
         if wp.static(rows):
             b, lane = row_wp.tid()
-            lanes = wp.block_dim()
+            lanes = wp.static(lane_ops.lanes)()
         else:
             b = wp.tid()
             lane = int(0)
@@ -117,9 +119,9 @@ def _make_compute_step_maxima(rows: bool):
                 bad += 1
             i += stride
         if wp.static(rows):
-            sv_max = wp.tile_extract(wp.tile_max(wp.tile(sv_max)), 0)
-            sa_max = wp.tile_extract(wp.tile_max(wp.tile(sa_max)), 0)
-            bad = wp.tile_extract(wp.tile_sum(wp.tile(bad)), 0)
+            sv_max = wp.static(lane_ops.max)(sv_max)
+            sa_max = wp.static(lane_ops.max)(sa_max)
+            bad = wp.static(lane_ops.sum)(bad)
         if lane == 0:
             _raise_max(maxima, 0, sv_max)
             _raise_max(maxima, 1, sa_max)

@@ -20,6 +20,7 @@ planar integral of C equals the volume integral of the 3D kernel (0.23512).
 
 import warp as wp
 
+from .lanes import row_ops
 from .params import SphParams, row_kernel_pair
 from .sph_kernels import cubic_grad, cubic_w
 
@@ -56,6 +57,7 @@ def cohesion_pair(r: float, h: float, cp: CohesionParams):
 
 def _compute_normals(rows: bool):
     row_wp = wp if rows else None  # see row_kernel_pair: the row form's tid only
+    lane_ops = row_ops(rows)  # the form's lane sums (kernels/lanes.py)
 
     def compute_normals(
         particle_x: wp.array(dtype=wp.vec3),
@@ -69,7 +71,7 @@ def _compute_normals(rows: bool):
     ):
         if wp.static(rows):
             i, lane = row_wp.tid()
-            stride = wp.block_dim()
+            stride = wp.static(lane_ops.lanes)()
         else:
             i = wp.tid()
             lane = int(0)
@@ -87,7 +89,7 @@ def _compute_normals(rows: bool):
                 n -= (params.mass / particle_density[j]) * cubic_grad(rij, r, params.support, params.kernel_norm)
             k += stride * params.neighbor_stride
         if wp.static(rows):
-            n = wp.tile_extract(wp.tile_sum(wp.tile(n, preserve_type=True)), 0)
+            n = wp.static(lane_ops.sum)(n)
         if lane == 0:
             particle_normal[i] = params.support * n
 
@@ -142,6 +144,7 @@ def eval_surface_tension_akinci(
 
 def _smooth_surface_pressure(rows: bool):
     row_wp = wp if rows else None
+    lane_ops = row_ops(rows)  # the form's lane sums (kernels/lanes.py)
 
     def smooth_surface_pressure(
         particle_x: wp.array(dtype=wp.vec3),
@@ -158,7 +161,7 @@ def _smooth_surface_pressure(rows: bool):
         # is zero on facets and large at steps; the Laplace pressure needs the curvature of the smooth surface.
         if wp.static(rows):
             i, lane = row_wp.tid()
-            stride = wp.block_dim()
+            stride = wp.static(lane_ops.lanes)()
         else:
             i = wp.tid()
             lane = int(0)
@@ -186,8 +189,8 @@ def _smooth_surface_pressure(rows: bool):
                     den += w
             k += stride * params.neighbor_stride
         if wp.static(rows):
-            num = wp.tile_extract(wp.tile_sum(wp.tile(num)), 0)
-            den = wp.tile_extract(wp.tile_sum(wp.tile(den)), 0)
+            num = wp.static(lane_ops.sum)(num)
+            den = wp.static(lane_ops.sum)(den)
         if lane == 0:
             surface_pressure_out[i] = num / den
 

@@ -5,6 +5,7 @@ the surface, d_i the fluid particle's height above it, and u_i - u_w = beta u_i 
 
 import warp as wp
 
+from .lanes import row_ops
 from .params import SphParams, row_kernel_pair
 from .sph_kernels import laplacian_factor
 
@@ -13,6 +14,7 @@ wp.set_module_options({"enable_backward": False})
 
 def _make_eval_viscosity_morris(rows: bool):
     row_wp = wp if rows else None  # the row form's 2D wp.tid() (see row_kernel_pair)
+    lane_ops = row_ops(rows)  # the form's lane sums (kernels/lanes.py)
 
     def eval_viscosity_morris(
         particle_x: wp.array(dtype=wp.vec3),
@@ -29,7 +31,7 @@ def _make_eval_viscosity_morris(rows: bool):
         # a_i = sum_j m_j (mu_i + mu_j) / (rho_i rho_j) F_ij (u_i - u_j), with rho = rho0 (incompressible)
         if wp.static(rows):
             i, lane = row_wp.tid()
-            stride = wp.block_dim()
+            stride = wp.static(lane_ops.lanes)()
         else:
             i = wp.tid()
             lane = int(0)
@@ -56,7 +58,7 @@ def _make_eval_viscosity_morris(rows: bool):
             acc += coeff * laplacian_factor(rij, r, params.support, params.kernel_norm, params.eta2) * (vi - vj)
             k += stride * params.neighbor_stride
         if wp.static(rows):
-            acc = wp.tile_extract(wp.tile_sum(wp.tile(acc, preserve_type=True)), 0)
+            acc = wp.static(lane_ops.sum)(acc)
         if lane == 0:
             particle_acc[i] = particle_acc[i] + acc
 

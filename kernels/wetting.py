@@ -19,6 +19,7 @@
 
 import warp as wp
 
+from .lanes import row_ops, vec5
 from .params import SphParams, row_kernel_pair
 from .sph_kernels import cubic_w
 from .wall_images import nearest_wall_slot
@@ -33,6 +34,7 @@ def _make_find_contact_line(rows: bool):
     # Row form: each lane finds the nearest first-layer wall particle of its share of the row, then the lanes
     # agree on the nearest (the first slot of the nearest on a tie: the thread form's pick)
     row_wp = wp if rows else None
+    lane_ops = row_ops(rows)  # the form's lane sums (kernels/lanes.py)
 
     def find_contact_line(
         particle_x: wp.array(dtype=wp.vec3),
@@ -51,7 +53,7 @@ def _make_find_contact_line(rows: bool):
         # contact_wall[i] = boundary index of the nearest first-layer wall particle (-1: not on the contact line)
         if wp.static(rows):
             i, lane = row_wp.tid()
-            lanes = wp.block_dim()
+            lanes = wp.static(lane_ops.lanes)()
         else:
             i = wp.tid()
             lane = int(0)
@@ -60,11 +62,11 @@ def _make_find_contact_line(rows: bool):
             i, lane, lanes, particle_x, wall_depth, neighbor_start, neighbor_count, neighbor_index, params
         )
         if wp.static(rows):
-            nearest = wp.tile_extract(wp.tile_min(wp.tile(d)), 0)
+            nearest = wp.static(lane_ops.min)(d)
             mine = int(ROW_SLOT_NONE)
             if slot >= 0 and d == nearest:
                 mine = slot
-            slot = wp.tile_extract(wp.tile_min(wp.tile(mine)), 0)
+            slot = wp.static(lane_ops.min)(mine)
             if slot == ROW_SLOT_NONE:
                 slot = -1
         if lane != 0:
@@ -114,7 +116,7 @@ def apply_contact_angle_normals(
     particle_normal[i] = magnitude * (c * wall_normal[w] + s * contact_tangent[i])
 
 
-line_fit_sums = wp.types.vector(length=5, dtype=float)  # (count, sum z, sum s, sum z^2, sum z s)
+line_fit_sums = vec5  # (count, sum z, sum s, sum z^2, sum z s)
 
 
 @wp.func
@@ -146,6 +148,7 @@ def _make_eval_contact_force_breinlinger(rows: bool):
     # Row form: the lanes split the row for the fit's sums and the kernel sum (tile sums); lane 0 starts both
     # with particle i's own part, so the thread form sums in the list order with i first, as before
     row_wp = wp if rows else None
+    lane_ops = row_ops(rows)  # the form's lane sums (kernels/lanes.py)
 
     def eval_contact_force_breinlinger(
         particle_x: wp.array(dtype=wp.vec3),
@@ -169,7 +172,7 @@ def _make_eval_contact_force_breinlinger(rows: bool):
         # neighbourhood, so that spread_contact_force hands each neighbour j the share W_ij F_i / sum_k W_ik
         if wp.static(rows):
             i, lane = row_wp.tid()
-            lanes = wp.block_dim()
+            lanes = wp.static(lane_ops.lanes)()
         else:
             i = wp.tid()
             lane = int(0)
@@ -196,7 +199,7 @@ def _make_eval_contact_force_breinlinger(rows: bool):
             sums += _line_fit_sample(neighbor_index[k], xi, base, nw, t, particle_x, particle_free_surface, params)
             k += lanes * ns
         if wp.static(rows):
-            sums = wp.tile_extract(wp.tile_sum(wp.tile(sums, preserve_type=True)), 0)
+            sums = wp.static(lane_ops.sum)(sums)
         sw = sums[0]
         if sw < 3.0:
             return
@@ -219,7 +222,7 @@ def _make_eval_contact_force_breinlinger(rows: bool):
                 wsum += cubic_w(wp.length(xi - particle_x[j]), params.support, params.kernel_norm)
             k += lanes * ns
         if wp.static(rows):
-            wsum = wp.tile_extract(wp.tile_sum(wp.tile(wsum)), 0)
+            wsum = wp.static(lane_ops.sum)(wsum)
         if lane == 0:
             particle_contact_cos[i] = cos_dyn
             contact_force[i] = (force / wsum) * t
@@ -235,6 +238,7 @@ eval_contact_force_breinlinger, eval_contact_force_breinlinger_plain = row_kerne
 def _make_spread_contact_force(rows: bool):
     # Row form: the lanes split j's row, lane 0 starts with j's own share (the thread form's order)
     row_wp = wp if rows else None
+    lane_ops = row_ops(rows)  # the form's lane sums (kernels/lanes.py)
 
     def spread_contact_force(
         particle_x: wp.array(dtype=wp.vec3),
@@ -251,7 +255,7 @@ def _make_spread_contact_force(rows: bool):
         # pushed with sigma dx^(d-2) (a ~ sigma / (rho dx^2)) would leave the drop as a precursor film.
         if wp.static(rows):
             j, lane = row_wp.tid()
-            lanes = wp.block_dim()
+            lanes = wp.static(lane_ops.lanes)()
         else:
             j = wp.tid()
             lane = int(0)
@@ -270,7 +274,7 @@ def _make_spread_contact_force(rows: bool):
                     f += cubic_w(wp.length(xj - particle_x[i]), params.support, params.kernel_norm) * contact_force[i]
             k += lanes * ns
         if wp.static(rows):
-            f = wp.tile_extract(wp.tile_sum(wp.tile(f, preserve_type=True)), 0)
+            f = wp.static(lane_ops.sum)(f)
         if lane == 0:
             particle_acc[j] = particle_acc[j] + f / params.mass
 
