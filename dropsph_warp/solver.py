@@ -60,7 +60,9 @@ class Solver(FrameGraphSolver):
     # threads with the a_ij cache at 0.58 ms at 1e4, but on a drop that earlier forms had spread (half the
     # neighbours), so that is no evidence against rows there; at 1e6 (16.8 vs 39.5 ms) it is
     ROW_KERNEL_MAX_PARTICLES = 30_000
-    DEFAULT_ROW_FORM = TILES  # the row form a CUDA device takes below ROW_KERNEL_MAX_PARTICLES
+    # H200, session 27 (gpu_speed_gpu-s27a): WARPS 0.705 ms a step graph against TILES 0.794 at 1e4 (cached a_ij);
+    # from 1e5 the sliced thread kernels win (2.04 ms against 2.51 for WARPS, 22.0 against 11.3 at 1e6)
+    DEFAULT_ROW_FORM = WARPS  # the row form a CUDA device takes below ROW_KERNEL_MAX_PARTICLES
 
     def __init__(
         self,

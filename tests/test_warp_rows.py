@@ -17,6 +17,31 @@ from dropsph_warp import Simulation
 from dropsph_warp.kernels.lanes import THREADS, TILES, WARPS
 from dropsph_warp.pressure_solvers import launch_rows
 
+# the scenes of the GPU comparisons
+SMALL = ["numerics.particle_spacing=4e-4", "output.fps=4000.0", "numerics.step_retries=0"]
+JACOBI = ['numerics.pressure_solver="jacobi"', "numerics.pressure_max_iterations=20"]  # 20 sweeps: fixed work
+SCENES = {
+    "plain": [],
+    "laplace_wetting": [
+        "physics.surface_tension=0.072",
+        'physics.surface_tension_model="laplace_pressure"',
+        'physics.wetting="contact_force"',
+    ],
+    "wide_normals_ghost": [
+        "physics.surface_tension=0.072",
+        'physics.surface_tension_model="laplace_pressure"',
+        'physics.wetting="contact_angle"',
+        'numerics.curvature_estimator="wide_normal"',
+        'numerics.free_surface_condition="ghost_fill"',
+        'numerics.shifting_surface_normal="surface"',
+    ],
+}
+
+
+def _sim(case: str, device: str, form: int, graph: bool) -> Simulation:
+    spec = load_scene("droplet_on_plate.toml", *SMALL, *JACOBI, *SCENES[case])
+    return Simulation(spec, device, fixed_ppe_iterations=20, graph=graph, row_kernels=form)
+
 
 def _warps_modules() -> list[str]:
     return sorted({row.dropsph_warps.module.name for row in ROW_KERNELS.values()})
@@ -42,6 +67,15 @@ def test_warps_modules_compile_for_sm90_to_register_shuffles(tmp_path):
         assert "ld.local" not in text and "st.local" not in text, name
 
 
+@pytest.mark.parametrize("case", sorted(SCENES))
+def test_the_gpu_cases_run_on_the_cpu_in_tile_form(case):
+    """The GPU tests' scenes, here in the TILES form (one lane a block on the CPU): two steps, finite."""
+    sim = _sim(case, "cpu", TILES, False)
+    for _ in range(2):
+        sim.step()
+    assert sim.solver.rows == TILES and np.isfinite(sim.positions()).all()
+
+
 def test_cpu_refuses_the_warps_form():
     spec = load_scene("droplet_on_plate.toml", "numerics.particle_spacing=5e-4")
     with pytest.raises(ValueError, match="WARPS .* needs a CUDA device, not cpu"):
@@ -55,30 +89,6 @@ def test_cpu_refuses_the_warps_form():
 
 
 # -- on a GPU ---------------------------------------------------------------------------------------------------
-SMALL = ["numerics.particle_spacing=4e-4", "output.fps=4000.0", "numerics.step_retries=0"]
-SCENES = {
-    "plain": [],
-    "laplace_wetting": [
-        "physics.surface_tension=0.072",
-        'physics.surface_tension_model="laplace_pressure"',
-        'physics.wetting="contact_force"',
-    ],
-    "wide_normals_ghost": [
-        "physics.surface_tension=0.072",
-        'physics.surface_tension_model="laplace_pressure"',
-        'physics.wetting="contact_angle"',
-        'numerics.curvature_estimator="wide_normal"',
-        'numerics.free_surface_condition="ghost_fill"',
-        'numerics.shifting_surface_normal="surface"',
-    ],
-}
-
-
-def _sim(case: str, device: str, form: int, graph: bool) -> Simulation:
-    spec = load_scene("droplet_on_plate.toml", *SMALL, *SCENES[case])
-    return Simulation(spec, device, fixed_ppe_iterations=20, graph=graph, row_kernels=form)
-
-
 @pytest.mark.parametrize("case", sorted(SCENES))
 def test_warps_steps_equal_tiles_steps_on_cuda(cuda_device, case):
     tiles, warps = _sim(case, cuda_device, TILES, False), _sim(case, cuda_device, WARPS, False)
