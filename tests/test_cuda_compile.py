@@ -13,7 +13,8 @@ import warp as wp
 import dropsph_warp.kernels as kernel_package
 
 MODULES = [m.name for m in pkgutil.iter_modules(kernel_package.__path__)]
-NO_KERNELS = {"params", "sph_kernels"}  # structs and functions only: nothing to compile on their own
+NO_KERNELS = {"params", "sph_kernels", "lanes"}  # structs and functions only: nothing to compile on their own
+# (the row kernels' WARPS twins build in modules of their own: tests/test_warp_rows.py compiles those)
 
 
 def test_every_module_with_kernels_is_listed():
