@@ -210,4 +210,9 @@ def describe_plan(spec: SceneSpec) -> str:
         "(Simulation(graph=True), numerics.frame_graph) bins with the kernels-only CellGrid instead of wp.HashGrid: "
         "bin_points, array_scan, scatter_points, order_cell_points, fill_fixed_neighbors_cells, finish_fixed_rows"
     )
+    lines.append(
+        "on a GPU below Solver.ROW_KERNEL_MAX_PARTICLES fluid particles the neighbour passes run as warp rows "
+        "(Solver.DEFAULT_ROW_FORM = WARPS: each kernel's _warps twin, a warp of 32 lanes per particle, 8 particles "
+        "a block, warp-shuffle sums; kernels/lanes.py); on the CPU and from that size up, a thread per particle"
+    )
     return "\n".join(lines)
