@@ -11,6 +11,8 @@ import pytest
 import warp as wp
 from conftest import assert_same_frames, load_scene
 from test_row_kernels import ROW_KERNELS
+from test_speed_parity import JACOBI  # 20 Jacobi sweeps: the fixed work the tests' 20 fixed iterations need
+from test_speed_parity import SCENES as PARITY_SCENES
 
 import dropsph_warp.solver  # noqa: F401  (imports every kernel module)
 from dropsph_warp import Simulation
@@ -19,14 +21,8 @@ from dropsph_warp.pressure_solvers import launch_rows
 
 # the scenes of the GPU comparisons
 SMALL = ["numerics.particle_spacing=4e-4", "output.fps=4000.0", "numerics.step_retries=0"]
-JACOBI = ['numerics.pressure_solver="jacobi"', "numerics.pressure_max_iterations=20"]  # 20 sweeps: fixed work
 SCENES = {
-    "plain": [],
-    "laplace_wetting": [
-        "physics.surface_tension=0.072",
-        'physics.surface_tension_model="laplace_pressure"',
-        'physics.wetting="contact_force"',
-    ],
+    **{case: PARITY_SCENES[case] for case in ("plain", "laplace_wetting")},
     "wide_normals_ghost": [
         "physics.surface_tension=0.072",
         'physics.surface_tension_model="laplace_pressure"',
