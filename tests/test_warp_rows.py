@@ -34,9 +34,10 @@ SCENES = {
 }
 
 
-def _sim(case: str, device: str, form: int, graph: bool) -> Simulation:
-    spec = load_scene("droplet_on_plate.toml", *SMALL, *JACOBI, *SCENES[case])
-    return Simulation(spec, device, fixed_ppe_iterations=20, graph=graph, row_kernels=form)
+def _sim(case: str, device: str, form: int, graph: bool, jacobi: bool = True) -> Simulation:
+    """The case with 20 fixed Jacobi sweeps, or (``jacobi=False``) the scene's own CG solve to its tolerance."""
+    spec = load_scene("droplet_on_plate.toml", *SMALL, *(JACOBI if jacobi else ()), *SCENES[case])
+    return Simulation(spec, device, fixed_ppe_iterations=20 if jacobi else None, graph=graph, row_kernels=form)
 
 
 def _warps_modules() -> list[str]:
@@ -99,6 +100,13 @@ def test_warps_frame_graph_equals_tiles_frame_graph_on_cuda(cuda_device, case):
     assert_same_frames(tiles, warps)
     assert warps.solver.graph_mode == "loop" and warps.solver.neighbors.cell_grid
     assert warps.solver.neighbors._rows_in_use() == WARPS  # its row build agreed with the thread build
+
+
+def test_warps_cg_frame_graph_equals_tiles_cg_frame_graph_on_cuda(cuda_device):
+    """The CG solve's convergence loop in the frame graph (the cached operator's WARPS twin), to its tolerance."""
+    tiles, warps = (_sim("laplace_wetting", cuda_device, form, True, jacobi=False) for form in (TILES, WARPS))
+    assert_same_frames(tiles, warps)
+    assert warps.ppe_iterations_total > 0
 
 
 def test_warps_form_differs_from_threads_only_by_rounding_on_cuda(cuda_device):
