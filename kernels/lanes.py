@@ -9,8 +9,10 @@ then add (or take the max or min of) their parts.  It comes in two row forms bui
 - ``WARPS``: a plain 2D launch ``dim = (particles, ROW_LANES)`` in blocks of WARP_ROWS_BLOCK threads, so a
   particle's lanes are one hardware warp and a block holds several particles; the lanes combine with warp
   shuffles (``__shfl_down_sync``) in the same tree as Warp's own single-warp ``tile_sum`` (offsets 16, 8, 4, 2,
-  1, lane 0's sum given to every lane), so both forms give the same float32 sums bit for bit.  CUDA only: its
-  kernels live in a Warp module of their own (``<module>_warps``) that the CPU never builds.
+  1, lane 0's sum given to every lane), so a lane sum is the TILES form's own, bit for bit.  (Whole steps: bit for bit
+  on an H100 in two of the three GPU test scenes; in the contact-force scene a few coordinates differ by one float32
+  ulp after two frames, not yet traced: the compiled arithmetic around the sums is not the same code.)  CUDA only:
+  its kernels live in a Warp module of their own (``<module>_warps``) that the CPU never builds.
 
 :func:`row_ops` returns a form's operations, which a kernel calls through ``wp.static(ops.sum)(x)``; the
 thread-per-particle form (``THREADS``, one lane) gets identities, so one source serves all three.
@@ -30,8 +32,8 @@ vec5 = wp.types.vector(length=5, dtype=float)
 
 # Shuffle tree over the 32 lanes of a warp, per 32-bit word of the value (a scalar, vector or matrix is its
 # words in order), then lane 0's result to every lane: Warp's warp_reduce does the same adds for a single-warp
-# tile_sum (sum = f(sum, shfl_down(sum, offset)) for offset 16 .. 1), so the WARPS and TILES forms agree bit for
-# bit.  The host (CPU) branch only lets the module parse there; the WARPS form never runs on the CPU.
+# tile_sum (sum = f(sum, shfl_down(sum, offset)) for offset 16 .. 1), so the WARPS and TILES forms' lane sums agree
+# bit for bit.  The host (CPU) branch only lets the module parse there; the WARPS form never runs on the CPU.
 _SHUFFLE_REDUCE = """
 #if defined(__CUDA_ARCH__)
     auto s = x;
