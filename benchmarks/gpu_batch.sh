@@ -55,6 +55,9 @@
 #   same-results  benchmarks/check_same_results.py on the card against .gpu/prev (write it with the `prev` part here
 #             first): each kernel form of this checkout against the same form of that one, bit for bit (session 27: the
 #             tile form's lane sums moved into kernels/lanes.py's functions)
+#   row-form-diff  benchmarks/row_form_diff.py: every row-kernel launch of a few host-driven steps run in the TILES and
+#             the WARPS form from one state, compared bit for bit (session 27: which kernel gives the contact-force
+#             scene's one-ulp differences), cases $DIFF_CASES (default "laplace_wetting cg")
 #   cudatests the tests that need a GPU (tests/test_cuda.py: CPU against CUDA; tests/test_wide_normal_rows.py: the
 #             CellGrid wide-normal row form against the HashGrid row form, bit for bit), with the CPU ones beside them
 #   prev      (run here, before the device calls) write .gpu/prev = git archive $PREV (default HEAD~1), the checkout
@@ -162,6 +165,10 @@ for part in "$@"; do
       timeout "$part_t" python3 -m pytest -q -rs -p no:cacheprovider tests/test_cuda.py tests/test_wide_normal_rows.py \
         tests/test_cg_fused.py tests/test_reductions.py tests/test_dirichlet_rows.py tests/test_warp_rows.py \
         >>"$log" 2>&1 ;;
+    row-form-diff)
+      from_source
+      timeout "$part_t" python3 -m benchmarks.row_form_diff --device cuda:0 --forms tiles warps \
+        --case ${DIFF_CASES:-laplace_wetting cg} --steps 3 --tag "$tag" >>"$log" 2>&1 ;;
     same-results)
       PROFILE_BASE=.gpu/prev from_source
       timeout "$part_t" python3 -m benchmarks.check_same_results --device cuda:0 --base .gpu/prev --tag "$tag" \
