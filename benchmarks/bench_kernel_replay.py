@@ -28,7 +28,7 @@ from pathlib import Path
 import warp as wp
 
 from benchmarks.common import RESULTS, device_name, init_device, markdown_table, source_commit, write_json
-from dropsph_warp.kernels.lanes import THREADS, TILES, WARPS
+from dropsph_warp.kernels.lanes import ROW_FORM_NAMES
 
 
 def _captured_step(solver, a, b, keep: int | None) -> tuple[object, list]:
@@ -85,7 +85,7 @@ def _prefix_seconds(sim, start: dict, keep: int | None, device, replays: int) ->
     return _replay_seconds(graph, sim.solver, device, replays), names
 
 
-ROW_FORMS = {"auto": None, "threads": THREADS, "tiles": TILES, "warps": WARPS}
+ROW_FORMS = {"auto": None, **ROW_FORM_NAMES}
 
 
 def replay_size(n_target: float, device: str, folder: Path, replays: int, form: str = "auto") -> dict:

@@ -23,8 +23,7 @@ import numpy as np
 
 from benchmarks.check_same_results import CASES, ROOT, SMALL
 from benchmarks.common import RESULTS, device_name, init_device, markdown_table, source_commit, write_json
-
-FORMS = {"threads": 0, "tiles": 1, "warps": 2}  # dropsph_warp.kernels.lanes THREADS / TILES / WARPS
+from dropsph_warp.kernels.lanes import ROW_FORM_NAMES as FORMS
 
 
 def _element_rows(values: np.ndarray) -> np.ndarray:

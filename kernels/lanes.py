@@ -14,8 +14,10 @@ then add (or take the max or min of) their parts.  It comes in two row forms bui
   ulp after two frames, not yet traced: the compiled arithmetic around the sums is not the same code.)  CUDA only:
   its kernels live in a Warp module of their own (``<module>_warps``) that the CPU never builds.
 
-:func:`row_ops` returns a form's operations, which a kernel calls through ``wp.static(ops.sum)(x)``; the
-thread-per-particle form (``THREADS``, one lane) gets identities, so one source serves all three.
+:func:`row_ops` returns a row form's operations, which a kernel calls through ``wp.static(ops.sum)(x)`` inside
+its ``if wp.static(rows):`` branches, so one source serves these two forms and the thread-per-particle one
+(``THREADS``, one lane, where those branches are not built).  ``ROW_FORM_NAMES``: the forms by the names the
+benchmarks' command lines take.
 """
 
 from types import SimpleNamespace
@@ -25,6 +27,7 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})
 
 THREADS, TILES, WARPS = 0, 1, 2  # row forms: a thread per particle, a tile block per particle, a warp per particle
+ROW_FORM_NAMES = {"threads": THREADS, "tiles": TILES, "warps": WARPS}
 WARP_ROWS_BLOCK = 256  # threads per block of the WARPS form: 8 particles a block, 2048 threads an SM in 8 blocks
 
 # the value types the row kernels combine: float, int, vec3, mat33 and the contact line's 5-sum (kernels/wetting.py)
@@ -222,44 +225,7 @@ def tile_lane_scan_exclusive(x: int, lane: int):
     return wp.tile_extract(wp.tile_scan_exclusive(wp.tile(x)), lane)
 
 
-# -- the THREADS form's: one lane, so each is the lane's own value --------------------------------------------
-@wp.func
-def one_lane() -> int:
-    return 1
-
-
-@wp.func
-def own_value(x: float):
-    return x
-
-
-@wp.func
-def own_value(x: int):
-    return x
-
-
-@wp.func
-def own_value(x: wp.vec3):
-    return x
-
-
-@wp.func
-def own_value(x: wp.mat33):
-    return x
-
-
-@wp.func
-def own_value(x: vec5):
-    return x
-
-
-@wp.func
-def no_lanes_before(x: int, lane: int):
-    return 0
-
-
 _OPS = {
-    THREADS: SimpleNamespace(lanes=one_lane, sum=own_value, max=own_value, min=own_value, scan=no_lanes_before),
     TILES: SimpleNamespace(
         lanes=tile_lanes, sum=tile_lane_sum, max=tile_lane_max, min=tile_lane_min, scan=tile_lane_scan_exclusive
     ),
@@ -267,8 +233,9 @@ _OPS = {
 }
 
 
-def row_ops(form: int) -> SimpleNamespace:
-    """The lane operations of row form ``form`` (THREADS, TILES or WARPS): ``lanes()`` (the lanes per particle),
+def row_ops(form: int) -> SimpleNamespace | None:
+    """The lane operations of row form ``form``: for TILES and WARPS ``lanes()`` (the lanes per particle),
     ``sum(x)`` / ``max(x)`` / ``min(x)`` over them (every lane gets the result), ``scan(x, lane)`` (the int sum
-    of the lanes before ``lane``)."""
-    return _OPS[int(form)]
+    of the lanes before ``lane``); None for THREADS, whose kernels take one lane and never reach these calls (they
+    sit in ``if wp.static(rows):`` branches, which Warp does not build for the thread form)."""
+    return _OPS.get(int(form))
