@@ -58,6 +58,9 @@
 #   row-form-diff  benchmarks/row_form_diff.py: every row-kernel launch of a few host-driven steps run in the TILES and
 #             the WARPS form from one state, compared bit for bit (session 27: which kernel gives the contact-force
 #             scene's one-ulp differences), cases $DIFF_CASES (default "laplace_wetting cg")
+#   impact-variants  the frontier impact with one option changed (benchmarks/impact_variants.py, graph form) at R/dx
+#             $VAR_LEVELS (default "24 32 40"), variants $VAR_NAMES (default: all): session 28, which option sets
+#             ISPH's beta rising with resolution while WCSPH's falls; each row is written as it ends
 #   cudatests the tests that need a GPU (tests/test_cuda.py: CPU against CUDA; tests/test_wide_normal_rows.py: the
 #             CellGrid wide-normal row form against the HashGrid row form, bit for bit), with the CPU ones beside them
 #   prev      (run here, before the device calls) write .gpu/prev = git archive $PREV (default HEAD~1), the checkout
@@ -165,6 +168,10 @@ for part in "$@"; do
       timeout "$part_t" python3 -m pytest -q -rs -p no:cacheprovider tests/test_cuda.py tests/test_wide_normal_rows.py \
         tests/test_cg_fused.py tests/test_reductions.py tests/test_dirichlet_rows.py tests/test_warp_rows.py \
         >>"$log" 2>&1 ;;
+    impact-variants)
+      from_source
+      timeout "$part_t" python3 -m benchmarks.impact_variants --device cuda:0 --graph --levels ${VAR_LEVELS:-24 32 40} \
+        ${VAR_NAMES:+--variants $VAR_NAMES} --tag "${tag}-${VAR_TAG:-variants}" >>"$log" 2>&1 ;;
     row-form-diff)
       from_source
       timeout "$part_t" python3 -m benchmarks.row_form_diff --device cuda:0 --forms tiles warps \

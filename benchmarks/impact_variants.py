@@ -29,6 +29,17 @@ VARIANTS = {
     "shifting_1": ("numerics.shifting=1.0",),
     "scan_radius_1.5": ("numerics.free_surface_scan_radius=1.5",),
     "wcsph": ('numerics.scheme="wcsph"',),
+    # session 28: which option sets ISPH's beta rising with resolution (2.12 / 2.27 / 2.35 at R/dx 24 / 32 / 40)
+    # while WCSPH's falls (2.16 / 1.86 / 1.70)
+    "no_shifting": ("numerics.shifting=0.0",),
+    "no_density_relaxation": ("numerics.density_relaxation=0.0",),
+    "half_dt": ("numerics.cfl=0.125", "numerics.capillary_number=0.125", "numerics.force_number=0.125"),
+    "cg_1e-6": ("numerics.pressure_tolerance=1e-6",),
+    "thin_sheet_off": ("numerics.thin_sheet_faces=false",),
+    "wall_images_90": ('physics.wetting="contact_angle"',),
+    "wcsph_no_av": ('numerics.scheme="wcsph"', "numerics.artificial_viscosity=0.0"),
+    "wcsph_c20": ('numerics.scheme="wcsph"', "numerics.sound_speed_factor=20.0"),
+    "wcsph_no_delta": ('numerics.scheme="wcsph"', "numerics.delta_sph=0.0"),
 }
 COLUMNS = [
     "variant",
@@ -55,8 +66,9 @@ class VariantConfig(Config):
         return [*super().overrides(), *self.extra]
 
 
-def run(variants: list[str], levels: list[float], device: str, out_json=None) -> dict:
-    """Every variant at every level, in that order; a run the step guard stops is recorded with its message."""
+def run(variants: list[str], levels: list[float], device: str, out_json=None, frame_graph: bool = False) -> dict:
+    """Every variant at every level, in that order; a run the step guard stops is recorded with its message.
+    ``frame_graph``: each frame as one device graph (the frontier's ``-graph`` configurations: the same steps)."""
     import warp as wp
 
     from dropsph_warp.frame_graph import SimulationError
@@ -67,11 +79,12 @@ def run(variants: list[str], levels: list[float], device: str, out_json=None) ->
         "card": device_name(device),
         "warp": wp.__version__,
         "band": impact_parameters()["band"],
+        "frame_graph": frame_graph,
         "rows": [],
     }
     for level in levels:
         for name in variants:
-            cfg = VariantConfig(f"isph-{name}", extra=VARIANTS[name])
+            cfg = VariantConfig(f"isph-{name}", frame_graph=frame_graph, extra=VARIANTS[name])
             row = {"variant": name, "level": level, "overrides": list(VARIANTS[name])}
             try:
                 r = impact(cfg, level, device)
@@ -102,13 +115,14 @@ def main(argv=None) -> int:
     ap.add_argument("--levels", type=float, nargs="+", default=[12.0, 16.0])
     ap.add_argument("--device", default=None)
     ap.add_argument("--tag", default=None)
+    ap.add_argument("--graph", action="store_true", help="each frame as one device graph (the same steps, faster)")
     args = ap.parse_args(argv)
     if any(level <= 0 for level in args.levels):
         ap.error(f"--levels {args.levels}: R/dx must be positive")
     device = init_device(args.device)
     out = RESULTS / f"impact_variants_{args.tag or device.replace(':', '')}.json"
     print("| " + " | ".join(COLUMNS) + " |\n|" + "---|" * len(COLUMNS), flush=True)
-    run(args.variants, args.levels, device, out)
+    run(args.variants, args.levels, device, out, frame_graph=args.graph)
     print(f"wrote {out}")
     return 0
 

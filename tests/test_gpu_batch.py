@@ -28,6 +28,9 @@ def test_script_parses_and_documents_its_parts():
         "dt-trace",
         "cg-fused",
         "ppe-operator",
+        "impact-variants",
+        "row-form-diff",
+        "same-results",
     ):
         assert f"#   {part}" in text and f"    {part})" in text
 

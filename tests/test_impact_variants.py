@@ -23,3 +23,20 @@ def test_two_variants_on_a_coarse_drop_write_their_rows(tmp_path):
     for r in rows:
         assert r["status"] == "ok" and math.isfinite(r["beta"]) and r["beta"] >= 1.0 and r["pieces_at_max"] >= 1
     assert rows[1]["overrides"] == ['numerics.wall_velocity="morris"']
+
+
+def test_every_variant_builds_a_valid_scene():
+    # a misspelt key or value in a variant would only show on the card, after the runs before it
+    from benchmarks.frontier.cases import impact_simulation
+
+    for name, extra in VARIANTS.items():
+        sim = impact_simulation(VariantConfig(f"isph-{name}", extra=extra), 4.0, "cpu")
+        num = sim.spec.numerics
+        expected = "wcsph" if name.startswith("wcsph") else "isph"
+        assert num.scheme == expected, name
+    assert sim.spec.numerics.delta_sph == 0.0  # the last variant's override reached the spec
+
+
+def test_the_graph_flag_reaches_the_configuration(tmp_path):
+    result = run(["base"], [4.0], "cpu", tmp_path / "g.json", frame_graph=True)
+    assert result["frame_graph"] is True and result["rows"][0]["status"] == "ok"
