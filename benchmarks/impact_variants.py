@@ -40,6 +40,8 @@ VARIANTS = {
     "wcsph_no_av": ('numerics.scheme="wcsph"', "numerics.artificial_viscosity=0.0"),
     "wcsph_c20": ('numerics.scheme="wcsph"', "numerics.sound_speed_factor=20.0"),
     "wcsph_no_delta": ('numerics.scheme="wcsph"', "numerics.delta_sph=0.0"),
+    # the two options whose beta moved least (surface-normal shifting) and fell with resolution (ghost fill), together
+    "ghost_fill_sns": ('numerics.free_surface_condition="ghost_fill"', 'numerics.shifting_surface_normal="surface"'),
 }
 COLUMNS = [
     "variant",

@@ -34,7 +34,10 @@ def test_every_variant_builds_a_valid_scene():
         num = sim.spec.numerics
         expected = "wcsph" if name.startswith("wcsph") else "isph"
         assert num.scheme == expected, name
-    assert sim.spec.numerics.delta_sph == 0.0  # the last variant's override reached the spec
+        for override in extra:  # each override reached the spec
+            key, value = override.split("=", 1)
+            got = getattr(sim.spec.numerics if key.startswith("numerics.") else sim.spec.physics, key.split(".")[1])
+            assert str(got).lower() == value.strip('"').lower() or float(got) == float(value), (name, key, got)
 
 
 def test_the_graph_flag_reaches_the_configuration(tmp_path):
