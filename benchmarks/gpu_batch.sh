@@ -71,7 +71,7 @@
 # Each part runs under `timeout` ($PART_T seconds, default 280) so that what it finished is kept;
 # results (JSON, markdown, PNG, a log per part) are copied to $OUT (default benchmarks/results), and with $PACK set
 # packed there into one gpu_${TAG}.tgz instead (a device call returns only a handful of files: session 21 lost
-# five to that limit).
+# five to that limit); the packing removes only that run's logs, so two runs with two tags may share $OUT.
 # Warp must import: on the lent machine run the two receive.sh calls of stage-warp.sh first and
 # export PYTHONPATH=$PWD:/root/stage/site (this checkout, run from source) before this script.
 set -uo pipefail
@@ -244,9 +244,10 @@ for part in "$@"; do
 done
 if [ "$out" != benchmarks/results ]; then
   if [ -n "${PACK:-}" ]; then
+    # this run's results and logs only: another run's archive in the same $OUT (session 28 lost one) stays
     find benchmarks/results -newer "$stamp" -type f -print0 | tar czf "$out/gpu_${tag}.tgz" --null -T - \
-      --exclude "gpu_${tag}.tgz" "$out"/gpu_batch_*.log
-    find "$out" -maxdepth 1 -type f ! -name "gpu_${tag}.tgz" -delete
+      "$out"/gpu_batch_"${tag}"_*.log
+    rm -f "$out"/gpu_batch_"${tag}"_*.log
   else
     find benchmarks/results -newer "$stamp" -type f -exec cp {} "$out"/ \;
   fi

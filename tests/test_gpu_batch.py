@@ -59,3 +59,14 @@ def test_pack_leaves_one_archive_with_every_log(tmp_path):
     with tarfile.open(out / "gpu_t.tgz") as tar:
         names = {Path(n).name for n in tar.getnames()}
     assert {"gpu_batch_t_no_such_part.log", "gpu_batch_t_nor_this.log"} <= names
+
+
+def test_two_packed_runs_in_one_out_keep_both_archives(tmp_path):
+    # session 28: the second run's packing deleted the first run's archive and every other file in $OUT
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("kept")
+    for tag in ("a", "b"):
+        env = {"PATH": "/usr/bin:/bin", "OUT": str(out), "TAG": tag, "PACK": "1"}
+        subprocess.run(["bash", str(SCRIPT), "no_such_part"], env=env, capture_output=True, timeout=60)
+    assert sorted(p.name for p in out.iterdir()) == ["gpu_a.tgz", "gpu_b.tgz", "notes.txt"]
