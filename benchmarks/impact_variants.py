@@ -3,11 +3,12 @@ them moves ISPH's beta_max and the number of pieces the lamella tears into (ISPH
 in 97-809 pieces where WCSPH tears into 7-34; README "Speed-accuracy frontier", session 24).
 
     python -m benchmarks.impact_variants --levels 12 16 --device cpu --tag cpu
-    python -m benchmarks.impact_variants --variants base ghost_fill --levels 24 --device cuda:0 --tag gpu
+    python -m benchmarks.impact_variants --variants base ghost_fill --levels 24 --device cuda:0 --graph --tag gpu
 
 Each variant runs :func:`benchmarks.frontier.cases.impact` (the frontier's own measurement: the largest piece's
 spread within 2 dx of the plate, stopping 0.5 D0/U after its maximum) with the base ISPH configuration (CG 1e-4)
-plus the variant's overrides. Prints a table; writes ``benchmarks/results/impact_variants_<tag>.json`` after every
+plus the variant's overrides (``--graph``: in the frontier's graph form, each frame one device graph; the same
+steps). Prints a table; writes ``benchmarks/results/impact_variants_<tag>.json`` after every
 run.
 """
 
