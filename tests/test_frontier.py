@@ -12,6 +12,7 @@ from benchmarks.frontier.cases import hydrostatic
 from benchmarks.frontier.sweep import (
     BASE,
     GRAPH,
+    WCSPH_AV0_GRAPH,
     WCSPH_GRAPH,
     convergence_order,
     merge_results,
@@ -240,3 +241,34 @@ def test_source_commit_prefers_the_callers_name(monkeypatch):
     monkeypatch.delenv("DROPSPH_COMMIT")
     found = source_commit()  # this checkout's describe: a hash, "-dirty" if tracked files changed
     assert found and found.split("-")[0].isalnum()
+
+
+def test_wcsph_without_artificial_viscosity_runs_at_every_impact_level_only():
+    ov = WCSPH_AV0_GRAPH.overrides()
+    assert "numerics.artificial_viscosity=0.0" in ov and ov[-1] == "numerics.frame_graph=true"
+    assert not any("artificial_viscosity" in o for o in (*GRAPH.overrides(), *WCSPH_GRAPH.overrides()))
+    assert WCSPH_AV0_GRAPH.to_dict()["artificial_viscosity"] == 0.0 and GRAPH.to_dict()["artificial_viscosity"] is None
+    runs = plan_runs("quick", ["impact", "laplace"])
+    assert {r[2] for r in runs if r[3] is WCSPH_AV0_GRAPH and r[0] == "impact"} == {4, 5, 6}
+    assert not any(r[3] is WCSPH_AV0_GRAPH for r in runs if r[0] == "laplace")
+    assert not any(r[3] is WCSPH_AV0_GRAPH for r in plan_runs("smoke", ["impact"]))
+
+
+def test_graph_isph_runs_are_also_compared_with_the_av0_series(tmp_path):
+    # ISPH graph at R/dx 24 with error 0.08 in 2 s; the alpha = 0 WCSPH series has errors 0.16 / 0.04 at 16 / 32 in
+    # 2 / 8 s: log-log at 0.08 gives 4 s, a ratio of 2; the alpha = 0.02 series (one level) gives none
+    def run(cfg, level, time_s, error):
+        return {**cfg.to_dict(), "case": "impact", "dim": 3, "level": level, "card": "card", "status": "ok",
+                "time_s": time_s, "wall_s": time_s, "simulated_s": 0.004, "steps": 10, "error": error,
+                "particles": 100}  # fmt: skip
+
+    rows = [run(GRAPH, 24, 2.0, 0.08), run(WCSPH_AV0_GRAPH, 16, 2.0, 0.16), run(WCSPH_AV0_GRAPH, 32, 8.0, 0.04)]
+    rows.append(run(WCSPH_GRAPH, 24, 6.0, 0.1))
+    path = tmp_path / "p.json"
+    meta = {"mode": "full", "device": "cuda:0", "card": "card", "warp": "", "commit": ""}
+    path.write_text(json.dumps({**meta, "runs": rows}))
+    a = merge_results([path], tmp_path, "av0", plots=False, log=lambda *_: None)["analysis"]["impact"]
+    (eq,) = a["wcsph_av0_over_isph_time_at_equal_error"]
+    assert eq["config"] == GRAPH.name and eq["ratio"] == pytest.approx(2.0)
+    assert a["wcsph_over_isph_time_at_equal_error"] == []
+    assert "against wcsph-av0-graph: isph-cg-1e-4-graph@24: 2" in (tmp_path / "frontier_av0.md").read_text()

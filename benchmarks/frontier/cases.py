@@ -50,11 +50,14 @@ class Config:
     support: float = 3.0
     cfl: float = 0.25
     frame_graph: bool = False  # each advance as one device graph (numerics.frame_graph; the same steps)
+    artificial_viscosity: float | None = None  # WCSPH's alpha (numerics.artificial_viscosity); None: the scene's
 
     def overrides(self) -> list[str]:
         ov = [f'numerics.scheme="{self.scheme}"', f"numerics.support_ratio={self.support}", f"numerics.cfl={self.cfl}"]
         if self.scheme == "isph":
             ov += [f'numerics.pressure_solver="{self.solver}"', f"numerics.pressure_tolerance={self.tolerance}"]
+        elif self.artificial_viscosity is not None:
+            ov.append(f"numerics.artificial_viscosity={self.artificial_viscosity}")
         ov.append(f"numerics.frame_graph={str(self.frame_graph).lower()}")  # explicit: the scenes set true
         return ov
 
@@ -67,6 +70,7 @@ class Config:
             "support_ratio": self.support,
             "cfl": self.cfl,
             "frame_graph": self.frame_graph,
+            "artificial_viscosity": self.artificial_viscosity if self.scheme == "wcsph" else None,
         }
 
 

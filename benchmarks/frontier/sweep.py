@@ -44,6 +44,10 @@ GRAPH = Config("isph-cg-1e-4-graph", frame_graph=True)
 WCSPH_GRAPH = Config("wcsph-graph", scheme="wcsph", frame_graph=True)
 # the WCSPH series each ISPH form is compared with: host-driven with host-driven, graph with graph
 WCSPH_OF = {False: WCSPH, True: WCSPH_GRAPH}
+# WCSPH without artificial viscosity, in graph form (session 28: on the impact the more accurate WCSPH, in the
+# correlations' band at R/dx 32 on an H200): a second series the graph-form ISPH runs are compared with where it ran
+# at two levels or more (gpu_batch.sh frontier-impact runs it at every level)
+WCSPH_AV0_GRAPH = Config("wcsph-av0-graph", scheme="wcsph", artificial_viscosity=0.0, frame_graph=True)
 VARIANTS = [
     # first, so a budget cut keeps it: the looser tolerance in the scenes' form, the candidate for their default
     Config("isph-cg-1e-3-graph", tolerance=1.0e-3, frame_graph=True),
@@ -58,6 +62,8 @@ VARIANTS = [
     Config("wcsph-h2.5", scheme="wcsph", support=2.5),
     Config("wcsph-cfl0.1", scheme="wcsph", cfl=0.1),
 ]
+# configurations run at every level of one case beside the base schemes (an equal-error series needs levels)
+EVERY_LEVEL = {"impact": [WCSPH_AV0_GRAPH]}
 
 # (dimension, resolution levels) per case and mode; the level is H/dx, R/dx or R0/dx (see cases.py)
 PLANS = {
@@ -103,6 +109,7 @@ def plan_runs(mode: str, cases: list[str], levels: list[float] | None = None) ->
                 break
             runs.append((case, dim, level, GRAPH))
             runs.append((case, dim, level, WCSPH_GRAPH))
+            runs += [(case, dim, level, c) for c in EVERY_LEVEL.get(case, [])]
     if mode == "smoke":
         return [r for r in runs if r[3] is BASE or r[0] == "hydrostatic"]
     for case in cases:
@@ -268,6 +275,16 @@ def _analyse_case(case: str, mine: list[dict], every_card: list[dict]) -> dict:
                     "ratio_per_simulated_s": rate_w / rate if rate_w and rate else None,
                 }
             )
+    ratios_av0 = []
+    for r in mine:
+        if r["scheme"] != "isph" or r["error"] <= 0 or not r.get("frame_graph"):
+            continue
+        tw = wcsph_time_at_error(mine, case, r["error"], WCSPH_AV0_GRAPH.name)
+        if tw is not None:
+            ratios_av0.append(
+                {"config": r["config"], "wcsph_config": WCSPH_AV0_GRAPH.name, "level": r["level"],
+                 "error": r["error"], "ratio": tw / r["time_s"]}
+            )  # fmt: skip
     same_level = []
     for r in mine:
         if r["config"] in (BASE.name, GRAPH.name):
@@ -302,6 +319,7 @@ def _analyse_case(case: str, mine: list[dict], every_card: list[dict]) -> dict:
             fastest_wcsph["time_s"] / fastest_isph["time_s"] if fastest_isph and fastest_wcsph else None
         ),
         "wcsph_over_isph_time_at_equal_error": ratios,
+        "wcsph_av0_over_isph_time_at_equal_error": ratios_av0,
         "same_level": same_level,
     }
 
@@ -372,6 +390,11 @@ def summary_markdown(result: dict) -> str:
                 )
                 or "no overlap"
             )
+            eq0 = a.get("wcsph_av0_over_isph_time_at_equal_error") or []
+            if eq0:  # the second WCSPH series (artificial viscosity 0), where it ran at two levels or more
+                eq_s += "; against wcsph-av0-graph: " + ", ".join(
+                    f"{x['config']}@{x['level']:g}: {x['ratio']:.2g}" for x in eq0
+                )
             sl = (
                 ", ".join(
                     f"{x['level']:g}{' graph' if x.get('config') == GRAPH.name else ''}: "
