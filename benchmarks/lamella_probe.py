@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from benchmarks.common import RESULTS, device_name, init_device, markdown_table, source_commit, write_json
+from benchmarks.common import RESULTS, device_name, init_device, markdown_table, save_png, source_commit, write_json
 
 LAMELLA_BAND = 5.0  # dx above the plate (y = 0)
 COLUMNS = [
@@ -109,10 +109,7 @@ def _plot(rows: list[dict], path) -> None:
     ax1.set(xlabel="t U / D0", ylabel="lamella share flagged free surface")
     ax0.legend(fontsize=8)
     fig.tight_layout()
-    tmp = path.with_name(path.stem + ".tmp.png")  # no partial plot if the run is cut off
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
+    save_png(fig, path, dpi=110)
 
 
 def main(argv=None) -> int:

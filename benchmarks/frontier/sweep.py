@@ -256,35 +256,25 @@ def _analyse_case(case: str, mine: list[dict], every_card: list[dict]) -> dict:
     best = min(meeting, key=lambda r: r["time_s"]) if meeting else None
     isph_meeting = [r for r in meeting if r["scheme"] == "isph"]
     wcsph_meeting = [r for r in meeting if r["scheme"] == "wcsph"]
-    ratios = []
+    ratios, ratios_av0 = [], []
     for r in mine:
         if r["scheme"] != "isph" or r["error"] <= 0:
             continue
-        wcsph = WCSPH_OF[bool(r.get("frame_graph"))].name
-        tw = wcsph_time_at_error(mine, case, r["error"], wcsph)
-        if tw is not None:
-            rate_w = wcsph_time_at_error(mine, case, r["error"], wcsph, seconds_per_simulated_second)
-            rate = seconds_per_simulated_second(r)
-            ratios.append(
-                {
-                    "config": r["config"],
-                    "wcsph_config": wcsph,
-                    "level": r["level"],
-                    "error": r["error"],
-                    "ratio": tw / r["time_s"],
-                    "ratio_per_simulated_s": rate_w / rate if rate_w and rate else None,
-                }
-            )
-    ratios_av0 = []
-    for r in mine:
-        if r["scheme"] != "isph" or r["error"] <= 0 or not r.get("frame_graph"):
-            continue
-        tw = wcsph_time_at_error(mine, case, r["error"], WCSPH_AV0_GRAPH.name)
-        if tw is not None:
-            ratios_av0.append(
-                {"config": r["config"], "wcsph_config": WCSPH_AV0_GRAPH.name, "level": r["level"],
-                 "error": r["error"], "ratio": tw / r["time_s"]}
-            )  # fmt: skip
+        # the paired WCSPH series (host-driven or graph, as the ISPH run), and for a graph run the alpha = 0 one too
+        series = [(WCSPH_OF[bool(r.get("frame_graph"))].name, ratios)]
+        if r.get("frame_graph"):
+            series.append((WCSPH_AV0_GRAPH.name, ratios_av0))
+        for wcsph, into in series:
+            tw = wcsph_time_at_error(mine, case, r["error"], wcsph)
+            if tw is None:
+                continue
+            entry = {"config": r["config"], "wcsph_config": wcsph, "level": r["level"], "error": r["error"],
+                     "ratio": tw / r["time_s"]}  # fmt: skip
+            if into is ratios:  # per simulated second for the paired series (the summary's bracketed figure)
+                rate_w = wcsph_time_at_error(mine, case, r["error"], wcsph, seconds_per_simulated_second)
+                rate = seconds_per_simulated_second(r)
+                entry["ratio_per_simulated_s"] = rate_w / rate if rate_w and rate else None
+            into.append(entry)
     same_level = []
     for r in mine:
         if r["config"] in (BASE.name, GRAPH.name):
