@@ -19,8 +19,9 @@
 #             (max speed / U, smallest frame-mean dt, pieces at the maximum): session 21's ISPH run there took 12244
 #             steps (24x R/dx 24's) and 429 s; merged likewise
 #   frontier-impact  the impact case at every level ($IMPACT_LEVELS, default "8 12 16 24 32") with CG 1e-4 and 1e-3 and
-#             WCSPH with and without artificial viscosity (wcsph-av0-graph, session 28), all in graph form, on one card: session 23's two fixes (the GPU dot, the lagged gradient after
-#             removals) touch every ISPH impact run that lost particles; merged likewise
+#             WCSPH with and without artificial viscosity (wcsph-av0-graph, session 28), all in graph form, on one
+#             card: session 23's two fixes (the GPU dot, the lagged gradient after removals) touch every ISPH impact
+#             run that lost particles; merged likewise
 #   cg-fused  the fused CG iteration (kernels/cg_fused.py, session 24) against the plain one on one card: the frontier
 #             impact at R/dx $CGF_LEVELS (default "12 16 24 32") to $CGF_UNTIL (0.5) D0/U, graph and host-driven
 #             (benchmarks/bench_cg_fused.py)

@@ -11,7 +11,8 @@ then add (or take the max or min of) their parts.  It comes in two row forms bui
   shuffles (``__shfl_down_sync``) in the same tree as Warp's own single-warp ``tile_sum`` (offsets 16, 8, 4, 2,
   1, lane 0's sum given to every lane), so a lane sum is the TILES form's own, bit for bit.  (Whole steps: bit for bit
   on an H100 in two of the three GPU test scenes; in the contact-force scene a few coordinates differ by one float32
-  ulp after two frames, not yet traced: the compiled arithmetic around the sums is not the same code.)  CUDA only:
+  ulp after two frames, all from ``compute_ppe_system``, whose compiled arithmetic around the sums differs between the
+  forms: benchmarks/row_form_diff.py on an H200, session 28.)  CUDA only:
   its kernels live in a Warp module of their own (``<module>_warps``) that the CPU never builds.
 
 :func:`row_ops` returns a row form's operations, which a kernel calls through ``wp.static(ops.sum)(x)`` inside
